@@ -1,0 +1,25 @@
+"""Errors that the command line turns into one clear message and exit status 2."""
+
+from __future__ import annotations
+
+
+class InputError(ValueError):
+    """A malformed or inconsistent input, refused before anything is simulated.
+
+    The message names the file, the field, the value and what is allowed; the CLI prints it
+    alone (no traceback) and exits with status 2.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, field: str | None = None):
+        self.file = file
+        self.field = field
+        prefix = ""
+        if file is not None:
+            prefix += f"{file}: "
+        if field is not None:
+            prefix += f"{field}: "
+        super().__init__(prefix + message)
+
+
+class SimulationError(RuntimeError):
+    """The simulator failed while running (SUMO's own error text is part of the message)."""

@@ -1,0 +1,98 @@
+"""The plant interface shared by the ideal double integrator and the SUMO co-simulation.
+
+Data flows one way per step::
+
+    plant --Snapshot--> sensing/comms --> controller --> actuation --> plant.advance(policy)
+
+A plant never sees a controller object, only a *policy*: a callable that maps the time and
+the (possibly trial) state of every member to the commanded, already saturated, acceleration.
+The ideal plant may call it at intermediate Runge-Kutta stages; the SUMO plant calls it once
+per step with the snapshot's values.  A NaN entry means "not commanded by us" (a ``traffic``
+leader left to SUMO's own car-following model).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: ``policy(time_s, position_m, speed_mps) -> accel_mps2`` (shape (N,) each).
+Policy = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything read from the plant at one instant, for all N members (index 0 = leader).
+
+    Attributes
+    ----------
+    time_s : float
+        Simulation time of the reading.
+    position_m : ndarray, shape (N,)
+        Front-bumper position along the platoon's route, continuous across edges and lanes.
+    speed_mps : ndarray, shape (N,)
+    accel_mps2 : ndarray, shape (N,)
+        Acceleration realised over the step that ended at ``time_s``.
+    gap_m : ndarray, shape (N,)
+        Front bumper of i to rear bumper of i-1; ``nan`` for the leader.
+    extra : dict of str to ndarray
+        Plant-specific per-vehicle readings logged as extra columns (e.g. ``fuel_mg_per_s``).
+    """
+
+    time_s: float
+    position_m: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    gap_m: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened to a member (or between two) at ``time_s``.
+
+    ``kind`` is one of ``collision``, ``teleport``, ``arrival``, ``removal``,
+    ``emergency-brake``, ``speed-override``, ``member-lost``, ``insertion``.
+    """
+
+    time_s: float
+    kind: str
+    vehicle: str
+    other: str = ""
+    detail: str = ""
+
+
+class Plant(ABC):
+    """A simulated platoon of ``n`` members advanced in fixed steps of ``step_s``.
+
+    Use as a context manager: ``__enter__`` starts the simulator, ``__exit__`` closes it.
+    """
+
+    n: int
+    step_s: float
+
+    #: Why control ended: ``"ok"``, ``"collision"``, ``"member-lost"``, ...
+    status: str = "ok"
+
+    def __init__(self) -> None:
+        self.events: list[Event] = []
+
+    def __enter__(self) -> Plant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @abstractmethod
+    def start(self) -> Snapshot:
+        """Bring every member into the simulation; return the snapshot where control begins."""
+
+    @abstractmethod
+    def advance(self, policy: Policy) -> Snapshot | None:
+        """Advance one step under ``policy``; ``None`` when the run cannot go on (see status)."""
+
+    def close(self) -> None:
+        """Release the simulator (idempotent)."""
