@@ -1,0 +1,1 @@
+"""Consensus controllers (graphs, first-order operators, protocols); being written."""
