@@ -1,13 +1,20 @@
-"""Command line: ``platoon run | compare | sweep | report | paper``."""
+"""Command line: ``platoon run | compare | sweep | report | paper``.
+
+Every bad input ends in one message naming the file, field, value and what is allowed, and
+exit status 2 — never a traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from platoon import __version__
-from platoon.errors import InputError
+from platoon.errors import InputError, SimulationError
+
+PAPER_CASES = ("time-varying", "saturated", "gps-delay")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,21 +23,164 @@ def build_parser() -> argparse.ArgumentParser:
         description="Vehicle-platoon co-simulation with consensus controllers on Eclipse SUMO.",
     )
     parser.add_argument("--version", action="version", version=f"platoon {__version__}")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--quiet", action="store_true", help="no progress bars or summaries")
+        p.add_argument("--overwrite", action="store_true",
+                       help="replace an existing, non-empty output directory")
+
+    p = sub.add_parser("run", help="run one experiment")
+    p.add_argument("experiment", type=Path, help="experiment TOML file")
+    p.add_argument("--out", type=Path, help="run directory (default runs/<name>)")
+    p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
+    common(p)
+
+    p = sub.add_parser("compare", help="one experiment, several controllers, one report")
+    p.add_argument("experiment", type=Path)
+    p.add_argument("--controllers", default="compositional,conventional,naive",
+                   help="comma-separated protocols (default: all three)")
+    p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
+    p.add_argument("--plant", choices=("ideal", "sumo"))
+    common(p)
+
+    p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
+    p.add_argument("dirs", type=Path, nargs="+")
+    p.add_argument("--quiet", action="store_true")
+
+    p = sub.add_parser(
+        "paper",
+        help="reproduce a case study of Hansson & Tegling (Figures 1-3)",
+        description=_paper_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("case", choices=PAPER_CASES)
+    p.add_argument("--out", type=Path, help="output directory (default runs/paper-<case>)")
+    p.add_argument("--duration", type=float, help="override the simulated horizon [s]")
+    common(p)
+
+    p = sub.add_parser("sweep", help="a resumable grid of runs (local processes or Dask)")
+    p.add_argument("sweep", type=Path, help="sweep TOML file")
+    p.add_argument("--out", type=Path, help="sweep directory (default runs/<sweep name>)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--timeout-per-run", type=float, dest="timeout", help="seconds per run")
+    p.add_argument("--retry-failed", action="store_true", help="redo failed/timeout runs")
+    p.add_argument("--quiet", action="store_true")
     return parser
 
 
+def _paper_help() -> str:
+    from platoon.paper import describe_cases
+
+    return describe_cases()
+
+
+def _out_dir(path: Path | None, default: str, overwrite: bool) -> Path:
+    out = path if path is not None else Path("runs") / default
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a directory", file=str(out))
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise InputError(
+            "output directory exists and is not empty; choose another --out or pass "
+            "--overwrite (nothing was changed)",
+            file=str(out),
+        )
+    return out
+
+
+def _cmd_run(args) -> int:
+    from platoon.config import load_experiment
+    from platoon.runner import simulate
+
+    over = {"plant": args.plant} if args.plant else None
+    exp = load_experiment(args.experiment, over)
+    out = _out_dir(args.out, exp.name, args.overwrite)
+    res = simulate(exp, out, file=str(args.experiment), quiet=args.quiet)
+    if not args.quiet:
+        _summary(res)
+    return 0
+
+
+def _summary(res) -> None:
+    m = res.metrics
+    print(f"{res.path}: status {res.status}")
+    for key in ("growth_class", "head_to_tail_linf", "peak_error_m", "min_gap_m"):
+        if key in m:
+            print(f"  {key}: {m[key]}")
+    if (res.path / "report.html").exists():
+        print(f"  report: {res.path / 'report.html'}")
+
+
+def _cmd_compare(args) -> int:
+    from platoon.compare import compare
+
+    over = {"plant": args.plant} if args.plant else None
+    protocols = [p.strip() for p in args.controllers.split(",") if p.strip()]
+    report = compare(args.experiment, protocols, args.out, overrides=over,
+                     overwrite=args.overwrite, quiet=args.quiet)
+    if not args.quiet:
+        print(f"comparison report: {report}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from platoon.report import build_reports
+
+    for d in args.dirs:
+        if not d.is_dir():
+            raise InputError("not a directory (expected a run, comparison or sweep directory)",
+                             file=str(d))
+    paths = build_reports(args.dirs)
+    if not args.quiet:
+        for p in paths:
+            print(p)
+    return 0
+
+
+def _cmd_paper(args) -> int:
+    from platoon.paper import run_case
+
+    out = _out_dir(args.out, f"paper-{args.case}", args.overwrite)
+    result = run_case(args.case, out, duration_s=args.duration, quiet=args.quiet)
+    if not args.quiet:
+        print(result.summary())
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from platoon.sweep import run_sweep_cli
+
+    return run_sweep_cli(args)
+
+
+COMMANDS = {
+    "run": _cmd_run,
+    "compare": _cmd_compare,
+    "report": _cmd_report,
+    "paper": _cmd_paper,
+    "sweep": _cmd_sweep,
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``platoon`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
     try:
-        if args.command is None:
-            parser.print_help()
-            return 0
+        return COMMANDS[args.command](args)
     except InputError as exc:
         print(f"platoon: error: {exc}", file=sys.stderr)
         return 2
-    return 0
+    except SimulationError as exc:
+        print(f"platoon: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("platoon: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

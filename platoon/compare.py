@@ -1,0 +1,45 @@
+"""``platoon compare``: the same experiment under several protocols, one comparison report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from platoon.config import PROTOCOL_NAMES, load_experiment
+from platoon.errors import InputError
+from platoon.runner import simulate, with_protocol
+
+
+def compare(
+    experiment: str | Path,
+    protocols: list[str],
+    out: Path | None = None,
+    *,
+    overrides: dict | None = None,
+    overwrite: bool = False,
+    quiet: bool = True,
+) -> Path:
+    """Run ``experiment`` once per protocol into ``out/runs/<protocol>/`` and write
+    ``out/report.html`` and ``out/metrics.csv``; return the report's path."""
+    from platoon.cli import _out_dir
+
+    bad = [p for p in protocols if p not in PROTOCOL_NAMES]
+    if bad or not protocols:
+        raise InputError(
+            f"{','.join(bad) or '(empty)'!s} is not allowed; allowed: "
+            f"{', '.join(PROTOCOL_NAMES)} (comma-separated)",
+            field="--controllers",
+        )
+    if len(set(protocols)) != len(protocols):
+        raise InputError(f"{','.join(protocols)} names a protocol twice", field="--controllers")
+    exp = load_experiment(experiment, overrides)
+    out = _out_dir(out, f"{exp.name}-compare", overwrite)
+    run_dirs = []
+    for p in protocols:
+        res = simulate(with_protocol(exp, p), out / "runs" / p, file=str(experiment),
+                       quiet=quiet)
+        run_dirs.append(res.path)
+        if not quiet:
+            print(f"{p}: {res.status}")
+    from platoon.report import write_comparison_report
+
+    return write_comparison_report(run_dirs, out, labels=protocols, title=exp.name)

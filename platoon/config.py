@@ -1,0 +1,502 @@
+"""Experiment files: a strictly validated TOML description of one run.
+
+An experiment file names the plant, the horizon, the platoon, its initial state, the leader's
+motion, the protocol and its operators, communication, actuation and outputs.  The same file
+runs on the ideal double integrator (``plant = "ideal"``) and on SUMO (``plant = "sumo"``,
+with the ``[sumo]`` table saying where).  :func:`load_experiment` refuses every unknown key,
+wrong type, out-of-range or inconsistent value with one :class:`~platoon.errors.InputError`;
+:func:`resolve` writes every default out so that the run's ``config.toml`` reruns it exactly.
+
+Conventions
+-----------
+* Vehicle 0 is the leader, vehicle i follows i-1.  Positions are front bumpers along the route.
+* ``spacing_m[i]`` is the desired bumper-to-bumper gap of vehicle i to i-1 (constant spacing
+  policy); the controllers act on ``x - d_ref`` with ``d_ref_i = -sum_{k<=i} (spacing_k +
+  length_{k-1})``, so that ``(L_path (x - d_ref))_i = -e_i`` with the spacing error
+  ``e_i = gap_i - spacing_i``.
+* ``[controller.L1]`` is the inner operator (acting on positions) and ``[controller.L2]`` the
+  outer one (acting on the velocity level): compositional ``u = -L2(v + L1 x) - d/dt L1 x``,
+  naive serial ``u = -(L1 + L2) v - L2 L1 x`` and conventional ``u = -L2(v) - L1(x)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from platoon.errors import InputError
+from platoon.schema import Loader, read_toml, to_toml_dict
+
+Number = float | tuple[float, ...]
+
+PROTOCOL_NAMES = ("compositional", "conventional", "naive")
+TOPOLOGIES = ("predecessor", "bidirectional", "lookahead", "leader-predecessor", "custom")
+OPERATOR_KINDS = ("linear", "saturated", "time-varying", "delayed", "gps")
+LEADER_PROFILES = ("constant", "step", "sinusoid", "chirp", "braking", "csv", "traffic")
+
+
+@dataclass(frozen=True)
+class PlatoonSpec:
+    """The platoon: size, per-vehicle parameters (a number applies to every vehicle)."""
+
+    size: int = 10
+    length_m: Number = 5.0
+    accel_max_mps2: Number = 2.5
+    decel_max_mps2: Number = 6.0
+    spacing_policy: Literal["constant"] = "constant"
+    spacing_m: Number = 10.0
+    min_gap_m: float = 2.5
+    ids: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class InitialSpec:
+    """Initial state: defaults (in formation at the leader's speed) or explicit arrays."""
+
+    speed_mps: Number | None = None
+    spacing_error_m: Number = 0.0
+    positions_m: tuple[float, ...] | None = None
+    speeds_mps: tuple[float, ...] | None = None
+    leader_position_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """Leader motion.
+
+    ``constant``: ``speed_mps``; ``step``: ``speed_mps`` then ``step_to_mps`` from
+    ``start_s``; ``sinusoid``: ``speed_mps + amplitude_mps sin(2 pi frequency_hz (t-start_s))``;
+    ``chirp``: a linear sweep from ``frequency_hz`` to ``frequency_end_hz`` over the run;
+    ``braking``: decelerate at ``decel_mps2`` from ``start_s`` down to ``step_to_mps``;
+    ``csv``: ``file`` with columns ``time_s,speed_mps`` (linear interpolation);
+    ``traffic``: SUMO's car-following model drives the leader (SUMO plant only).
+    """
+
+    profile: Literal[LEADER_PROFILES] = "constant"  # type: ignore[valid-type]
+    speed_mps: float = 20.0
+    start_s: float = 5.0
+    step_to_mps: float | None = None
+    amplitude_mps: float = 1.0
+    frequency_hz: float = 0.1
+    frequency_end_hz: float | None = None
+    decel_mps2: float = 3.0
+    file: str | None = None
+
+
+@dataclass(frozen=True)
+class OperatorSpec:
+    """One first-order operator L_k of the protocol.
+
+    ``linear``: gain * L; ``saturated``: sat(gain * L z) at ``limit``; ``time-varying``:
+    D(t) gain L with D_ii = max(sin(omega_i t + phi_i), 0) (explicit ``omega``/``phi`` or drawn
+    from ``seed`` in [``omega_min``, ``omega_max``]); ``delayed``: relative feedback with the
+    delay ``delay_s`` (outermost only); ``gps``: delayed absolute velocity feedback with
+    arrivals from a Poisson process of mean ``mean_interarrival_s`` (outermost only; 0 means
+    a fresh sample every step, i.e. ideal absolute feedback).
+    """
+
+    kind: Literal[OPERATOR_KINDS] = "linear"  # type: ignore[valid-type]
+    gain: float = 1.0
+    limit: float | None = None
+    omega: tuple[float, ...] | None = None
+    phi: tuple[float, ...] | None = None
+    omega_min: float = 0.5
+    omega_max: float = 2.0
+    seed: int | None = None
+    delay_s: float = 0.0
+    mean_interarrival_s: float = 1.0
+    history_compensation: bool = True
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Protocol, topology and the two operators."""
+
+    protocol: Literal[PROTOCOL_NAMES] = "compositional"  # type: ignore[valid-type]
+    topology: Literal[TOPOLOGIES] = "predecessor"  # type: ignore[valid-type]
+    lookahead: int = 2
+    leader_weight: float = 1.0
+    edges: tuple[tuple[float, ...], ...] | None = None
+    L1: OperatorSpec = field(default_factory=OperatorSpec)
+    L2: OperatorSpec = field(default_factory=OperatorSpec)
+
+
+@dataclass(frozen=True)
+class CommsSpec:
+    """V2V communication of neighbour signals (including the compositional L1 x).
+
+    With ``enabled = false`` every vehicle knows its neighbours' signals exactly and at once.
+    Otherwise a vehicle broadcasts every ``beacon_interval_s`` (a multiple of the step), each
+    packet arrives ``delay_s`` later (a multiple of the step) or is lost with probability
+    ``loss``; receivers hold the last packet.  With ``radar = true`` the relative position and
+    speed of the immediate predecessor are measured on board (current, exact) instead.
+    """
+
+    enabled: bool = False
+    delay_s: float = 0.0
+    beacon_interval_s: float | None = None
+    loss: float = 0.0
+    radar: bool = True
+    seed: int | None = None
+
+
+@dataclass(frozen=True)
+class SensingSpec:
+    """On-board sensor noise (Gaussian, standard deviations)."""
+
+    position_noise_m: float = 0.0
+    speed_noise_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class ActuationSpec:
+    """Actuation: commands are saturated to the vehicle limits, then pass a first-order lag."""
+
+    lag_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class IdealSpec:
+    """Ideal plant: x'' = u; ``rk4`` evaluates the law continuously (method of lines, the
+    paper's ODE), ``zoh`` holds the command over each step exactly as SUMO does."""
+
+    integrator: Literal["rk4", "zoh"] = "rk4"
+
+
+@dataclass(frozen=True)
+class SumoSpec:
+    """Where and how the platoon drives on SUMO (used when ``plant = "sumo"``)."""
+
+    scenario: str = "highway"
+    sumocfg: str | None = None
+    route: str | None = None
+    edges: tuple[str, ...] | None = None
+    lane: int | None = None
+    depart_pos_m: float | None = None
+    speed_mode: int = 0
+    lane_change_mode: int = 0
+    collision_action: Literal["none", "warn", "teleport", "remove"] = "warn"
+    collision_mingap_factor: float = 0.0
+    check_junctions: bool = True
+    time_to_teleport_s: float = -1.0
+    stop_on_collision: bool = True
+    fcd_output: bool = False
+    emission_output: bool = False
+    log_emissions: bool = False
+    extra_args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """What the run writes: every ``log_every``-th step is logged."""
+
+    log_every: int = 1
+    report: bool = True
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment (see the module docstring for the conventions)."""
+
+    name: str = "experiment"
+    plant: Literal["ideal", "sumo"] = "ideal"
+    duration_s: float = 60.0
+    step_s: float = 0.05
+    seed: int = 0
+    platoon: PlatoonSpec = field(default_factory=PlatoonSpec)
+    initial: InitialSpec = field(default_factory=InitialSpec)
+    leader: LeaderSpec = field(default_factory=LeaderSpec)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    comms: CommsSpec = field(default_factory=CommsSpec)
+    sensing: SensingSpec = field(default_factory=SensingSpec)
+    actuation: ActuationSpec = field(default_factory=ActuationSpec)
+    ideal: IdealSpec = field(default_factory=IdealSpec)
+    sumo: SumoSpec = field(default_factory=SumoSpec)
+    output: OutputSpec = field(default_factory=OutputSpec)
+    #: Directory that relative paths in the file (leader CSV, sumocfg) are resolved against.
+    base_dir: str | None = None
+
+    @property
+    def n(self) -> int:
+        return self.platoon.size
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration_s / self.step_s))
+
+
+def per_vehicle(value: Number, n: int, field_name: str, file: str | None = None) -> np.ndarray:
+    """A number or a list of length ``n`` as an (n,) float array."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise InputError(
+            f"has {arr.size} entries but the platoon has {n} vehicles; give one number or {n}",
+            file=file,
+            field=field_name,
+        )
+    return arr
+
+
+def load_experiment(path: str | Path, overrides: dict | None = None) -> Experiment:
+    """Read, strictly validate and resolve an experiment file.
+
+    Parameters
+    ----------
+    path : path of the TOML file.
+    overrides : optional nested dict merged over the file's tables (e.g. from the CLI).
+    """
+    path = Path(path)
+    data = read_toml(path)
+    if overrides:
+        data = _merge(data, overrides)
+    data.setdefault("base_dir", str(path.resolve().parent))
+    return experiment_from_dict(data, file=str(path))
+
+
+def experiment_from_dict(data: dict, file: str = "<experiment>") -> Experiment:
+    """Validate a nested dict (a parsed experiment file) and resolve every default."""
+    exp = Loader(file).load(Experiment, data, "")
+    validate(exp, file)
+    return resolve(exp, file)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _positive(file: str, name: str, value: float, allow_zero: bool = False) -> None:
+    ok = value >= 0 if allow_zero else value > 0
+    if not ok:
+        allowed = ">= 0" if allow_zero else "> 0"
+        raise InputError(f"{value!r} is not allowed; must be {allowed}", file=file, field=name)
+
+
+def _multiple_of_step(file: str, name: str, value: float, step: float) -> None:
+    k = value / step
+    if abs(k - round(k)) > 1e-9 * max(1.0, k):
+        raise InputError(
+            f"{value!r} is not a multiple of step_s = {step!r}; use a whole number of steps",
+            file=file,
+            field=name,
+        )
+
+
+def validate(exp: Experiment, file: str) -> None:
+    """Cross-field checks that the types alone cannot express."""
+    _positive(file, "duration_s", exp.duration_s)
+    _positive(file, "step_s", exp.step_s)
+    if exp.step_s > exp.duration_s:
+        raise InputError(
+            f"{exp.step_s!r} is longer than duration_s = {exp.duration_s!r}",
+            file=file,
+            field="step_s",
+        )
+    n = exp.platoon.size
+    if n < 2:
+        raise InputError(f"{n!r} is not allowed; a platoon needs >= 2 vehicles", file=file,
+                         field="platoon.size")
+    for name in ("length_m", "accel_max_mps2", "decel_max_mps2"):
+        arr = per_vehicle(getattr(exp.platoon, name), n, f"platoon.{name}", file)
+        if np.any(arr <= 0):
+            raise InputError(f"{getattr(exp.platoon, name)!r} is not allowed; must be > 0",
+                             file=file, field=f"platoon.{name}")
+    spacing = per_vehicle(exp.platoon.spacing_m, n, "platoon.spacing_m", file)
+    if np.any(spacing[1:] < 0):
+        raise InputError("must be >= 0", file=file, field="platoon.spacing_m")
+    _positive(file, "platoon.min_gap_m", exp.platoon.min_gap_m, allow_zero=True)
+    if exp.platoon.ids is not None:
+        if len(exp.platoon.ids) != n:
+            raise InputError(f"has {len(exp.platoon.ids)} ids for {n} vehicles", file=file,
+                             field="platoon.ids")
+        dup = sorted({i for i in exp.platoon.ids if exp.platoon.ids.count(i) > 1})
+        if dup:
+            raise InputError(f"duplicate vehicle ids: {', '.join(dup)}", file=file,
+                             field="platoon.ids")
+    ini = exp.initial
+    per_vehicle(ini.spacing_error_m, n, "initial.spacing_error_m", file)
+    if ini.speed_mps is not None:
+        per_vehicle(ini.speed_mps, n, "initial.speed_mps", file)
+    for name in ("positions_m", "speeds_mps"):
+        arr = getattr(ini, name)
+        if arr is not None and len(arr) != n:
+            raise InputError(
+                f"has {len(arr)} entries but the platoon has {n} vehicles", file=file,
+                field=f"initial.{name}",
+            )
+    if ini.positions_m is not None and np.any(np.diff(ini.positions_m) >= 0):
+        raise InputError("must decrease strictly from the leader (index 0) backwards",
+                         file=file, field="initial.positions_m")
+    lead = exp.leader
+    if lead.profile == "csv" and lead.file is None:
+        raise InputError("profile 'csv' needs leader.file (columns time_s,speed_mps)",
+                         file=file, field="leader.file")
+    if lead.profile == "traffic" and exp.plant != "sumo":
+        raise InputError("profile 'traffic' needs plant = 'sumo' (SUMO drives the leader)",
+                         file=file, field="leader.profile")
+    _positive(file, "leader.speed_mps", lead.speed_mps, allow_zero=True)
+    _positive(file, "leader.frequency_hz", lead.frequency_hz)
+    _positive(file, "leader.decel_mps2", lead.decel_mps2)
+    ctl = exp.controller
+    for label in ("L1", "L2"):
+        op: OperatorSpec = getattr(ctl, label)
+        f = f"controller.{label}"
+        _positive(file, f"{f}.gain", op.gain)
+        if op.kind == "saturated":
+            if op.limit is None:
+                raise InputError("kind 'saturated' needs a limit (> 0)", file=file,
+                                 field=f"{f}.limit")
+            _positive(file, f"{f}.limit", op.limit)
+        for name in ("omega", "phi"):
+            arr = getattr(op, name)
+            if arr is not None and len(arr) != n:
+                raise InputError(
+                    f"has {len(arr)} entries but the platoon has {n} vehicles", file=file,
+                    field=f"{f}.{name}",
+                )
+        if op.kind == "time-varying" and op.omega_min > op.omega_max:
+            raise InputError(f"omega_min {op.omega_min} > omega_max {op.omega_max}", file=file,
+                             field=f"{f}.omega_min")
+        if op.kind == "delayed":
+            _positive(file, f"{f}.delay_s", op.delay_s)
+            if op.delay_s < exp.step_s - 1e-12:
+                raise InputError(
+                    f"{op.delay_s!r} is shorter than step_s = {exp.step_s!r}: the step must not "
+                    "be larger than the delay resolution (use step_s <= delay_s)",
+                    file=file, field=f"{f}.delay_s",
+                )
+        if op.kind == "gps":
+            _positive(file, f"{f}.mean_interarrival_s", op.mean_interarrival_s, allow_zero=True)
+            if 0 < op.mean_interarrival_s < exp.step_s:
+                raise InputError(
+                    f"{op.mean_interarrival_s!r} is shorter than step_s = {exp.step_s!r}: the "
+                    "step must not be larger than the delay resolution",
+                    file=file, field=f"{f}.mean_interarrival_s",
+                )
+    if ctl.topology == "lookahead" and not 1 <= ctl.lookahead < n:
+        raise InputError(f"{ctl.lookahead!r} must be in 1..{n - 1}", file=file,
+                         field="controller.lookahead")
+    if ctl.topology == "custom" and ctl.edges is None:
+        raise InputError("topology 'custom' needs controller.edges = [[i, j, weight], ...] "
+                         "(vehicle i listens to vehicle j)", file=file, field="controller.edges")
+    if ctl.edges is not None:
+        for k, e in enumerate(ctl.edges):
+            if len(e) != 3 or not all(float(v).is_integer() for v in e[:2]):
+                raise InputError(f"{list(e)!r} is not [i, j, weight] with integer i, j",
+                                 file=file, field=f"controller.edges[{k}]")
+            if not (0 <= e[0] < n and 0 <= e[1] < n):
+                raise InputError(f"{list(e)!r} names a vehicle outside 0..{n - 1}", file=file,
+                                 field=f"controller.edges[{k}]")
+    com = exp.comms
+    if not 0 <= com.loss < 1:
+        raise InputError(f"{com.loss!r} is not allowed; must be in [0, 1)", file=file,
+                         field="comms.loss")
+    _positive(file, "comms.delay_s", com.delay_s, allow_zero=True)
+    _multiple_of_step(file, "comms.delay_s", com.delay_s, exp.step_s)
+    if com.beacon_interval_s is not None:
+        _positive(file, "comms.beacon_interval_s", com.beacon_interval_s)
+        _multiple_of_step(file, "comms.beacon_interval_s", com.beacon_interval_s, exp.step_s)
+    _positive(file, "sensing.position_noise_m", exp.sensing.position_noise_m, allow_zero=True)
+    _positive(file, "sensing.speed_noise_mps", exp.sensing.speed_noise_mps, allow_zero=True)
+    _positive(file, "actuation.lag_s", exp.actuation.lag_s, allow_zero=True)
+    if exp.output.log_every < 1:
+        raise InputError(f"{exp.output.log_every!r} must be >= 1", file=file,
+                         field="output.log_every")
+    s = exp.sumo
+    if not 0 <= s.speed_mode <= 63:
+        raise InputError(f"{s.speed_mode!r} is not a SUMO speed mode; allowed: integers 0..63 "
+                         "(a bit set; 0 = the law acts unmodified, 31 = SUMO's default "
+                         "safe-speed clipping)", file=file, field="sumo.speed_mode")
+    if "--random" in s.extra_args:
+        raise InputError("'--random' is refused: runs must be reproducible; use seed", file=file,
+                         field="sumo.extra_args")
+
+
+def resolve(exp: Experiment, file: str) -> Experiment:
+    """Write every derived default out (arrays of length N, drawn frequencies and phases)."""
+    n = exp.n
+    p = exp.platoon
+
+    def vec(value: Number, name: str) -> tuple[float, ...]:
+        return tuple(float(v) for v in per_vehicle(value, n, name, file))
+
+    platoon = dataclasses.replace(
+        p,
+        length_m=vec(p.length_m, "platoon.length_m"),
+        accel_max_mps2=vec(p.accel_max_mps2, "platoon.accel_max_mps2"),
+        decel_max_mps2=vec(p.decel_max_mps2, "platoon.decel_max_mps2"),
+        spacing_m=vec(p.spacing_m, "platoon.spacing_m"),
+        ids=p.ids if p.ids is not None else tuple(f"platoon.{i}" for i in range(n)),
+    )
+    ini = exp.initial
+    speed = ini.speed_mps if ini.speed_mps is not None else exp.leader.speed_mps
+    initial = dataclasses.replace(
+        ini,
+        speed_mps=vec(speed, "initial.speed_mps"),
+        spacing_error_m=vec(ini.spacing_error_m, "initial.spacing_error_m"),
+    )
+    ctl = exp.controller
+    ops = {}
+    for k, label in enumerate(("L1", "L2")):
+        op: OperatorSpec = getattr(ctl, label)
+        if op.kind == "time-varying" and (op.omega is None or op.phi is None):
+            seed = op.seed if op.seed is not None else exp.seed * 1000 + k
+            rng = np.random.default_rng(seed)
+            omega = rng.uniform(op.omega_min, op.omega_max, n)
+            phi = rng.uniform(0.0, 2 * np.pi, n)
+            op = dataclasses.replace(
+                op,
+                seed=seed,
+                omega=op.omega or tuple(float(v) for v in omega),
+                phi=op.phi or tuple(float(v) for v in phi),
+            )
+        if op.kind == "gps" and op.seed is None:
+            op = dataclasses.replace(op, seed=exp.seed * 1000 + 10 + k)
+        ops[label] = op
+    controller = dataclasses.replace(ctl, **ops)
+    comms = exp.comms
+    comms = dataclasses.replace(
+        comms,
+        beacon_interval_s=comms.beacon_interval_s or exp.step_s,
+        seed=comms.seed if comms.seed is not None else exp.seed * 1000 + 100,
+    )
+    return dataclasses.replace(exp, platoon=platoon, initial=initial, controller=controller,
+                               comms=comms)
+
+
+def to_dict(exp: Experiment) -> dict:
+    """The experiment as a TOML-writable dict (the run's ``config.toml``)."""
+    return to_toml_dict(exp)
+
+
+def desired_offsets(exp: Experiment) -> np.ndarray:
+    """Formation offsets d_ref (leader at 0): ``d_i = d_{i-1} - length_{i-1} - spacing_i``."""
+    lengths = np.asarray(exp.platoon.length_m, float)
+    spacing = np.asarray(exp.platoon.spacing_m, float)
+    step = np.zeros(exp.n)
+    step[1:] = lengths[:-1] + spacing[1:]
+    return -np.cumsum(step)
+
+
+def initial_state(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """Initial front-bumper positions (route coordinates) and speeds of all members."""
+    ini = exp.initial
+    if ini.positions_m is not None:
+        x = np.asarray(ini.positions_m, float)
+    else:
+        err = np.asarray(ini.spacing_error_m, float).copy()
+        err[0] = 0.0
+        x = ini.leader_position_m + desired_offsets(exp) - np.cumsum(err)
+    v = np.asarray(ini.speeds_mps if ini.speeds_mps is not None else ini.speed_mps, float)
+    return x, v

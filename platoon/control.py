@@ -1,0 +1,82 @@
+"""Build the :mod:`controllers` objects an experiment describes (graph, operators, protocol).
+
+This is the only place where experiment fields meet the controller library; the library
+itself knows nothing of files or simulators.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import controllers as ctl
+from platoon.config import Experiment, OperatorSpec, desired_offsets
+from platoon.errors import InputError
+from platoon.leader import LeaderProfile
+
+
+def build_graph(exp: Experiment):
+    """The communication/sensing graph of the experiment's topology."""
+    c = exp.controller
+    n = exp.n
+    if c.topology == "predecessor":
+        return ctl.predecessor_following(n)
+    if c.topology == "bidirectional":
+        return ctl.bidirectional_path(n)
+    if c.topology == "lookahead":
+        return ctl.lookahead(n, c.lookahead)
+    if c.topology == "leader-predecessor":
+        return ctl.leader_predecessor(n, leader_weight=c.leader_weight)
+    edges = [(int(i), int(j), float(w)) for i, j, w in c.edges]
+    return ctl.from_edges(n, edges)
+
+
+def build_operator(spec: OperatorSpec, graph, exp: Experiment, leader: LeaderProfile):
+    """One first-order operator from its spec (see :class:`platoon.config.OperatorSpec`)."""
+    if spec.kind == "linear":
+        return ctl.Linear(graph, spec.gain)
+    if spec.kind == "saturated":
+        return ctl.Saturated(ctl.Linear(graph, spec.gain), spec.limit)
+    if spec.kind == "time-varying":
+        gating = ctl.SinusoidalGating(np.asarray(spec.omega), np.asarray(spec.phi))
+        return ctl.TimeVarying(graph, gating, spec.gain)
+    if spec.kind == "delayed":
+        return ctl.DelayedRelative(graph, spec.gain, spec.delay_s)
+    # gps: Poisson arrivals snapped up onto the step grid (the delay resolution).
+    h = exp.step_s
+    if spec.mean_interarrival_s == 0:  # a fresh sample every step: ideal absolute feedback
+        grid = np.arange(exp.steps + 1) * h
+        arrivals = [grid] * exp.n
+    else:
+        rng = np.random.default_rng(spec.seed)
+        arrivals = ctl.poisson_arrivals(exp.n, spec.mean_interarrival_s, exp.duration_s, rng)
+        arrivals = [np.unique(np.ceil(np.round(a / h, 9)) * h) for a in arrivals]
+    return ctl.DelayedAbsolute(
+        spec.gain,
+        leader.speed,
+        arrivals,
+        own_state="current" if spec.history_compensation else "delayed",
+    )
+
+
+def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experiment>"):
+    """The experiment's protocol, with the paper's assumptions checked.
+
+    Violations (no spanning tree, a delayed inner operator, ...) become an
+    :class:`~platoon.errors.InputError` naming the file and the ``controller`` field.
+    """
+    c = exp.controller
+    try:
+        graph = build_graph(exp)
+        l1 = build_operator(c.L1, graph, exp, leader)
+        l2 = build_operator(c.L2, graph, exp, leader)
+        for label, op, spec in (("L1", l1, c.L1), ("L2", l2, c.L2)):
+            if spec.kind == "time-varying":
+                period = 2 * np.pi / float(np.min(spec.omega))
+                ctl.check_joint_connectivity(
+                    op, window_s=period, horizon_s=min(exp.duration_s, 10 * period),
+                    delta=0.1, label=label, step_s=period / 20,
+                )
+        cls = ctl.PROTOCOLS[c.protocol]
+        return cls(l1, l2, offsets=desired_offsets(exp))
+    except ctl.ControllerError as exc:
+        raise InputError(str(exc), file=file, field="controller") from None

@@ -1,0 +1,129 @@
+"""The ideal plant: an exact double integrator x'' = u for every member.
+
+Two integrators, one interface (:class:`platoon.plant.Plant`):
+
+``rk4``
+    Classical fourth-order Runge-Kutta on the closed loop: the policy (the control law) is
+    evaluated at every stage, so the run approximates the paper's continuous-time ODE with a
+    global error O(h^4).  Delayed terms read recorded history (method of steps): the delay
+    must be at least one step, so every delayed sample lies in the past.
+``zoh``
+    The command is held over each step (zero-order hold) and the double integrator is
+    integrated exactly, ``x += v h + u h^2 / 2``: the same sampled loop SUMO realises with
+    ballistic position updates, for ideal-vs-SUMO comparisons.
+
+An optional first-order actuator lag ``a' = (u - a) / tau`` is part of the state (``rk4``)
+or discretised exactly (``zoh``).  No speed floor: the ideal plant is the mathematics.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from platoon.plant import Plant, Policy, Snapshot
+
+
+class IdealPlant(Plant):
+    """Double-integrator platoon.
+
+    Parameters
+    ----------
+    position_m, speed_mps : ndarray (N,)
+        Initial front-bumper positions (leader first) and speeds.
+    lengths_m : ndarray (N,)
+        Vehicle lengths, for the bumper-to-bumper gaps.
+    step_s : float
+    integrator : ``"rk4"`` or ``"zoh"``
+    lag_s : float
+        Actuator time constant tau (0 = none).
+    """
+
+    def __init__(
+        self,
+        position_m: np.ndarray,
+        speed_mps: np.ndarray,
+        lengths_m: np.ndarray,
+        step_s: float,
+        integrator: str = "rk4",
+        lag_s: float = 0.0,
+    ) -> None:
+        super().__init__()
+        self.n = len(position_m)
+        self.step_s = float(step_s)
+        self.integrator = integrator
+        self.lag_s = float(lag_s)
+        self._x = np.array(position_m, float)
+        self._v = np.array(speed_mps, float)
+        self._a = np.zeros(self.n)
+        self._lengths = np.asarray(lengths_m, float)
+        self._k = 0
+
+    def _snapshot(self, accel: np.ndarray) -> Snapshot:
+        gap = np.empty(self.n)
+        gap[0] = np.nan
+        gap[1:] = self._x[:-1] - self._x[1:] - self._lengths[:-1]
+        return Snapshot(
+            time_s=self._k * self.step_s,
+            position_m=self._x.copy(),
+            speed_mps=self._v.copy(),
+            accel_mps2=accel,
+            gap_m=gap,
+        )
+
+    def start(self) -> Snapshot:
+        self._k = 0
+        return self._snapshot(np.zeros(self.n))
+
+    def advance(self, policy: Policy) -> Snapshot:
+        h = self.step_s
+        t = self._k * h
+        x, v, a = self._x, self._v, self._a
+        v_old = v.copy()
+        if self.integrator == "zoh":
+            u = _finite(policy(t, x, v))
+            if self.lag_s > 0:
+                x, v, a = _lagged_zoh(x, v, a, u, h, self.lag_s)
+            else:
+                x, v = x + v * h + 0.5 * u * h * h, v + u * h
+        elif self.lag_s > 0:
+            tau = self.lag_s
+
+            def f(tt, xx, vv, aa):
+                return vv, aa, (_finite(policy(tt, xx, vv)) - aa) / tau
+
+            k1 = f(t, x, v, a)
+            k2 = f(t + h / 2, x + h / 2 * k1[0], v + h / 2 * k1[1], a + h / 2 * k1[2])
+            k3 = f(t + h / 2, x + h / 2 * k2[0], v + h / 2 * k2[1], a + h / 2 * k2[2])
+            k4 = f(t + h, x + h * k3[0], v + h * k3[1], a + h * k3[2])
+            x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            a = a + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        else:
+            a1 = _finite(policy(t, x, v))
+            x2, v2 = x + h / 2 * v, v + h / 2 * a1
+            a2 = _finite(policy(t + h / 2, x2, v2))
+            x3, v3 = x + h / 2 * v2, v + h / 2 * a2
+            a3 = _finite(policy(t + h / 2, x3, v3))
+            x4, v4 = x + h * v3, v + h * a3
+            a4 = _finite(policy(t + h, x4, v4))
+            x = x + h / 6 * (v + 2 * v2 + 2 * v3 + v4)
+            v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        self._x, self._v, self._a = x, v, a
+        self._k += 1
+        return self._snapshot((v - v_old) / h)
+
+
+def _finite(u: np.ndarray) -> np.ndarray:
+    """The ideal plant has no car-following model to fall back on: NaN means zero."""
+    u = np.asarray(u, float)
+    return np.where(np.isfinite(u), u, 0.0)
+
+
+def _lagged_zoh(x, v, a, u, h, tau):
+    """Exact step of x' = v, v' = a, a' = (u - a)/tau with u held over [0, h]."""
+    e = np.exp(-h / tau)
+    d = a - u
+    a_new = u + d * e
+    v_new = v + u * h + d * tau * (1 - e)
+    x_new = x + v * h + 0.5 * u * h * h + d * tau * (h - tau * (1 - e))
+    return x_new, v_new, a_new

@@ -1,0 +1,165 @@
+"""The run directory (the data contract users build on) and its crash-safe writers.
+
+Every file is written to a temporary name in the same directory and renamed into place, so a
+reader (or a resumed sweep) sees either the complete file or none.  ``trajectories.parquet``
+is streamed: steps are buffered in preallocated arrays and flushed as Parquet row groups, so
+memory does not grow with the simulated duration.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import tomli_w
+
+from platoon.plant import Event
+
+CONFIG = "config.toml"
+TRAJECTORIES = "trajectories.parquet"
+EVENTS = "events.csv"
+METRICS = "metrics.json"
+REPORT = "report.html"
+
+#: Columns every trajectories.parquet has, in order (plus plant-specific extras).
+COLUMNS = (
+    "time_s",
+    "vehicle",
+    "position_m",
+    "speed_mps",
+    "accel_mps2",
+    "command_mps2",
+    "gap_m",
+    "spacing_error_m",
+    "saturated",
+)
+EVENT_COLUMNS = ("time_s", "kind", "vehicle", "other", "detail")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
+
+
+def write_toml(path: Path, data: dict) -> None:
+    atomic_write_text(path, tomli_w.dumps(data))
+
+
+def write_json(path: Path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True, default=_jsonable) + "\n")
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def write_events(path: Path, events: Iterable[Event]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(EVENT_COLUMNS)
+    for e in events:
+        w.writerow([repr(float(e.time_s)), e.kind, e.vehicle, e.other, e.detail])
+    atomic_write_text(path, buf.getvalue())
+
+
+class TrajectoryLogger:
+    """Streams one row per vehicle per logged step into ``trajectories.parquet``.
+
+    Parameters
+    ----------
+    path : final file name (written as a hidden temporary file until :meth:`close`).
+    n : number of vehicles.
+    extra : names of plant-specific float columns (e.g. ``fuel_mg_per_s``).
+    chunk_steps : steps buffered per Parquet row group.
+    """
+
+    def __init__(self, path: Path, n: int, extra: Iterable[str] = (), chunk_steps: int = 0):
+        self.path = Path(path)
+        self.n = n
+        self.extra = tuple(extra)
+        # ~64k rows per row group: large enough for fast scans, small enough to stream.
+        self.chunk = chunk_steps or max(1, 65536 // n)
+        self._tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self._names = COLUMNS[2:-1] + self.extra
+        self._buf = {name: np.empty((self.chunk, n)) for name in self._names}
+        self._sat = np.empty((self.chunk, n), dtype=bool)
+        self._time = np.empty(self.chunk)
+        self._vehicle = np.tile(np.arange(n, dtype=np.int32), self.chunk)
+        self._k = 0
+        fields = [pa.field("time_s", pa.float64()), pa.field("vehicle", pa.int32())]
+        fields += [pa.field(c, pa.float64()) for c in COLUMNS[2:-1]]
+        fields += [pa.field("saturated", pa.bool_())]
+        fields += [pa.field(c, pa.float64()) for c in self.extra]
+        self.schema = pa.schema(fields)
+        self._writer = pq.ParquetWriter(self._tmp, self.schema, compression="zstd")
+        self.rows = 0
+
+    def log(self, time_s: float, saturated: np.ndarray, **columns: np.ndarray) -> None:
+        """Buffer one step; every name of :data:`COLUMNS` (and the extras) must be given."""
+        k = self._k
+        self._time[k] = time_s
+        for name in self._names:
+            self._buf[name][k] = columns[name]
+        self._sat[k] = saturated
+        self._k += 1
+        if self._k == self.chunk:
+            self._flush()
+
+    def _flush(self) -> None:
+        k = self._k
+        if k == 0:
+            return
+        arrays = [
+            pa.array(np.repeat(self._time[:k], self.n)),
+            pa.array(self._vehicle[: k * self.n]),
+        ]
+        arrays += [pa.array(self._buf[c][:k].ravel()) for c in COLUMNS[2:-1]]
+        arrays += [pa.array(self._sat[:k].ravel())]
+        arrays += [pa.array(self._buf[c][:k].ravel()) for c in self.extra]
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
+        self.rows += k * self.n
+        self._k = 0
+
+    def close(self) -> None:
+        """Flush, close and rename into place."""
+        if self._writer is None:
+            return
+        self._flush()
+        self._writer.close()
+        self._writer = None
+        os.replace(self._tmp, self.path)
+
+    def abort(self) -> None:
+        """Drop the temporary file (an interrupted run leaves no half-written parquet)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        self._tmp.unlink(missing_ok=True)

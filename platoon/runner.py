@@ -1,0 +1,233 @@
+"""Run one experiment on its plant and write the run directory.
+
+Per step: read the plant's snapshot, let the (noisy) sensing and the V2V link say what each
+vehicle knows, evaluate the protocol for all N vehicles in one call, saturate to the vehicle
+limits, drive the leader by its profile, and advance the plant; the logger records the
+snapshot with the command applied over the step and the acceleration the plant realised.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from platoon import __version__
+from platoon import rundir as rd
+from platoon.comms import Sensing, V2VLink
+from platoon.config import Experiment, initial_state, load_experiment, to_dict
+from platoon.control import build_protocol
+from platoon.errors import InputError
+from platoon.ideal import IdealPlant
+from platoon.leader import LeaderProfile, leader_profile
+from platoon.plant import Plant
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """A finished run: its directory, status and metrics; data load as DataFrames."""
+
+    path: Path
+    status: str
+    metrics: dict
+
+    @property
+    def trajectories(self) -> pd.DataFrame:
+        return pd.read_parquet(self.path / rd.TRAJECTORIES)
+
+    @property
+    def events(self) -> pd.DataFrame:
+        return pd.read_csv(self.path / rd.EVENTS)
+
+    @property
+    def experiment(self) -> Experiment:
+        return load_experiment(self.path / rd.CONFIG)
+
+
+def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None = None) -> Plant:
+    """The plant the experiment names, set to its initial state."""
+    x0, v0 = initial_state(exp)
+    if exp.plant == "ideal":
+        return IdealPlant(
+            x0, v0, np.asarray(exp.platoon.length_m), exp.step_s,
+            integrator=exp.ideal.integrator, lag_s=exp.actuation.lag_s,
+        )
+    from platoon.sumo import SumoPlant
+    from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for
+
+    return SumoPlant(sumo_setup(exp, file, out_dir))
+
+
+def _leader_command(exp: Experiment, leader: LeaderProfile):
+    if exp.leader.profile == "traffic":
+        return lambda t: np.nan
+    return leader.accel
+
+
+def simulate(
+    exp: Experiment,
+    out_dir: Path,
+    *,
+    file: str = "<experiment>",
+    quiet: bool = True,
+    hook=None,
+) -> RunResult:
+    """Run ``exp`` and write ``out_dir`` (created; existing run files are replaced atomically).
+
+    ``hook(k, snapshot)``, when given, is called every step (tests and sweeps use it to inject
+    faults).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    leader = leader_profile(exp)
+    protocol = build_protocol(exp, leader, file)
+    rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
+    n = exp.n
+    lo = -np.asarray(exp.platoon.decel_max_mps2, float)
+    hi = np.asarray(exp.platoon.accel_max_mps2, float)
+    spacing = np.asarray(exp.platoon.spacing_m, float)
+    lead_cmd = _leader_command(exp, leader)
+    link = None
+    if exp.comms.enabled:
+        c = exp.comms
+        link = V2VLink(exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed)
+    sensing = Sensing(n, exp.sensing.position_noise_m, exp.sensing.speed_noise_mps, exp.seed)
+    every = exp.output.log_every
+    started = time.perf_counter()
+    plant = make_plant(exp, file, out_dir)
+    logger = None
+    status = "ok"
+    try:
+        with plant:
+            snap = plant.start()
+            extra = tuple(snap.extra)
+            logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, extra)
+            raw = np.zeros(n)
+            first = [True]
+
+            def policy(t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+                if sensing.active:
+                    x = x + sensing.dx
+                    v = v + sensing.dv
+                u = protocol.accel(t, x, v, link=link)
+                if first[0]:
+                    first[0] = False
+                    raw[:] = u
+                    raw[0] = lead_cmd(t)
+                    if link is not None:
+                        link.end_evaluation()
+                u = np.clip(u, lo, hi)
+                u[0] = lead_cmd(t)
+                return u
+
+            bar = _progress(exp.steps, quiet, exp.name)
+            for k in range(exp.steps):
+                if hook is not None:
+                    hook(k, snap)
+                t = snap.time_s
+                sensing.begin_step()
+                if link is not None:
+                    link.begin_step(k)
+                protocol.record(t, snap.position_m + sensing.dx, snap.speed_mps + sensing.dv)
+                first[0] = True
+                new = plant.advance(policy)
+                if k % every == 0:
+                    gap = snap.gap_m
+                    err = gap - spacing
+                    err[0] = np.nan
+                    realised = new.accel_mps2 if new is not None else np.full(n, np.nan)
+                    logger.log(
+                        t,
+                        (raw < lo) | (raw > hi),
+                        position_m=snap.position_m,
+                        speed_mps=snap.speed_mps,
+                        accel_mps2=realised,
+                        command_mps2=raw.copy(),
+                        gap_m=gap,
+                        spacing_error_m=err,
+                        **snap.extra,
+                    )
+                if bar is not None:
+                    bar.update(1)
+                if new is None:
+                    status = plant.status
+                    break
+                snap = new
+            if bar is not None:
+                bar.close()
+            logger.close()
+    except BaseException:
+        if logger is not None:
+            logger.abort()
+        raise
+    finally:
+        rd.write_events(out_dir / rd.EVENTS, plant.events)
+    wall = time.perf_counter() - started
+    metrics = _metrics(out_dir, exp, status)
+    metrics.update(
+        status=status,
+        wall_time_s=wall,
+        platoon_version=__version__,
+        sumo_version=getattr(plant, "version", None) or None,
+    )
+    metrics = {k: v for k, v in metrics.items() if v is not None}
+    rd.write_json(out_dir / rd.METRICS, metrics)
+    if exp.output.report:
+        _report(out_dir)
+    return RunResult(out_dir, status, metrics)
+
+
+def _metrics(out_dir: Path, exp: Experiment, status: str) -> dict:
+    traj = pd.read_parquet(out_dir / rd.TRAJECTORIES)
+    events = pd.read_csv(out_dir / rd.EVENTS)
+    try:
+        from platoon.analysis import run_metrics
+    except ImportError:  # pragma: no cover - analysis ships with the package
+        return {}
+    cfg = to_dict(exp)
+    return run_metrics(traj, cfg, events)
+
+
+def _report(out_dir: Path) -> None:
+    try:
+        from platoon.report import write_run_report
+    except ImportError:  # pragma: no cover
+        return
+    write_run_report(out_dir)
+
+
+def _progress(total: int, quiet: bool, name: str):
+    if quiet or total < 2000:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=name, unit="step", leave=False)
+
+
+def run_experiment(
+    experiment: Experiment | str | Path,
+    out_dir: str | Path,
+    *,
+    overrides: dict | None = None,
+    quiet: bool = True,
+) -> RunResult:
+    """Run an experiment (object or TOML path) into ``out_dir``; the Python face of
+    ``platoon run``."""
+    if isinstance(experiment, Experiment):
+        exp, file = experiment, "<experiment>"
+        if overrides:
+            raise InputError("overrides apply to experiment files only")
+    else:
+        file = str(experiment)
+        exp = load_experiment(experiment, overrides)
+    return simulate(exp, Path(out_dir), file=file, quiet=quiet)
+
+
+def with_protocol(exp: Experiment, protocol: str) -> Experiment:
+    """The same experiment with another protocol (``platoon compare``)."""
+    ctl = dataclasses.replace(exp.controller, protocol=protocol)
+    return dataclasses.replace(exp, controller=ctl, name=f"{exp.name}-{protocol}")
