@@ -94,5 +94,5 @@ class Plant(ABC):
     def advance(self, policy: Policy) -> Snapshot | None:
         """Advance one step under ``policy``; ``None`` when the run cannot go on (see status)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a plant with nothing to release keeps this
         """Release the simulator (idempotent)."""
