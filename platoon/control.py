@@ -73,7 +73,8 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
             if spec.kind == "time-varying":
                 period = 2 * np.pi / float(np.min(spec.omega))
                 ctl.check_joint_connectivity(
-                    op, window_s=period, horizon_s=min(exp.duration_s, 10 * period),
+                    op, window_s=period, horizon_s=period * float(np.clip(exp.duration_s
+                                                                           / period, 1, 10)),
                     delta=0.1, label=label, step_s=period / 20,
                 )
         cls = ctl.PROTOCOLS[c.protocol]

@@ -36,6 +36,11 @@ class IdealPlant(Plant):
     integrator : ``"rk4"`` or ``"zoh"``
     lag_s : float
         Actuator time constant tau (0 = none).
+    leader_state : callable, optional
+        ``t -> (position_m, speed_mps)`` of a kinematically prescribed leader.  With ``rk4``
+        the leader's state is reset to it at the end of every step, so kinks of its profile
+        (the start of a sinusoid, the end of a ramp) cost no accuracy; the policy's leader
+        acceleration drives only the intermediate stages.
     """
 
     def __init__(
@@ -46,6 +51,7 @@ class IdealPlant(Plant):
         step_s: float,
         integrator: str = "rk4",
         lag_s: float = 0.0,
+        leader_state=None,
     ) -> None:
         super().__init__()
         self.n = len(position_m)
@@ -57,6 +63,7 @@ class IdealPlant(Plant):
         self._a = np.zeros(self.n)
         self._lengths = np.asarray(lengths_m, float)
         self._k = 0
+        self._leader_state = leader_state
 
     def _snapshot(self, accel: np.ndarray) -> Snapshot:
         gap = np.empty(self.n)
@@ -108,8 +115,10 @@ class IdealPlant(Plant):
             a4 = _finite(policy(t + h, x4, v4))
             x = x + h / 6 * (v + 2 * v2 + 2 * v3 + v4)
             v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        self._x, self._v, self._a = x, v, a
         self._k += 1
+        if self._leader_state is not None and self.integrator == "rk4":
+            x[0], v[0] = self._leader_state(self._k * h)
+        self._x, self._v, self._a = x, v, a
         return self._snapshot((v - v_old) / h)
 
 

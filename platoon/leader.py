@@ -80,6 +80,43 @@ class LeaderProfile:
             return 0.0
         return float((speeds[k + 1] - speeds[k]) / (times[k + 1] - times[k]))
 
+    def distance(self, t: float) -> float:
+        """Distance driven by the leader since t = 0, the integral of v_L (closed form where
+        the profile has one, adaptive quadrature otherwise)."""
+        s = self.spec
+        if s.profile in ("constant", "traffic"):
+            return s.speed_mps * t
+        if s.profile in ("step", "braking"):
+            target = s.step_to_mps if s.step_to_mps is not None else _default_target(s)
+            rate = self._ramp_rate(target)
+            t0 = min(t, s.start_s)
+            d = s.speed_mps * t0
+            if t <= s.start_s:
+                return d
+            t_ramp = abs(target - s.speed_mps) / rate if rate > 0 else 0.0
+            tr = min(t - s.start_s, t_ramp)
+            sign = 1.0 if target >= s.speed_mps else -1.0
+            d += s.speed_mps * tr + sign * 0.5 * rate * tr * tr
+            return d + target * max(t - s.start_s - t_ramp, 0.0)
+        if s.profile == "sinusoid":
+            d = s.speed_mps * t
+            if t <= s.start_s:
+                return d
+            w = 2 * np.pi * s.frequency_hz
+            return d + s.amplitude_mps / w * (1.0 - np.cos(w * (t - s.start_s)))
+        if s.profile == "csv":
+            times, speeds = self.table
+            grid = np.concatenate(([0.0], times[(times > 0) & (times < t)], [t]))
+            v = np.interp(grid, times, speeds)
+            return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(grid)))
+        from scipy.integrate import quad
+
+        head = s.speed_mps * min(t, s.start_s)
+        if t <= s.start_s:
+            return head
+        tail, _ = quad(self.speed, s.start_s, t, limit=500, epsabs=1e-10, epsrel=1e-12)
+        return head + tail
+
     def _ramp_rate(self, target: float) -> float:
         if self.spec.profile == "braking":
             return self.spec.decel_mps2

@@ -30,12 +30,12 @@ CHOICES = {
         "omega_i ~ U[0.5, 2] rad/s and phi_i ~ U[0, 2 pi) drawn with seed 7 (written out in "
         "config.toml); conventional u = -L1(t) v - L2(t) x, naive u = -(L1+L2) v - L2 L1 x; "
         "initial spacing errors ~ U[-1, 1] m (seed 7); leader at constant 20 m/s; step 0.01 s; "
-        "horizon 400 s"
+        "horizon 300 s"
     ),
     "saturated": (
         "L1 = L2 = sat(L_path .) with limit 1 (unit weights); initial formation error: every "
         "follower 2 m too far behind its predecessor; leader at constant 20 m/s; step 0.01 s; "
-        "horizon 60 s"
+        "horizon 80 s"
     ),
     "gps-delay": (
         "L1 = L_path, L2 = GPS absolute velocity feedback with d_i = 1; GPS samples of the "
@@ -95,7 +95,7 @@ def experiment_dict(case: str, variant: str) -> dict:
     if case == "time-varying":
         rng = np.random.default_rng(7)
         errors = np.r_[0.0, rng.uniform(-1, 1, N - 1)]
-        d = _base(f"paper-time-varying-{variant}", 400.0, 7, errors,
+        d = _base(f"paper-time-varying-{variant}", 300.0, 7, errors,
                   {"profile": "constant", "speed_mps": 20.0})
         op = {"kind": "time-varying", "seed": 7, "omega_min": 0.5, "omega_max": 2.0}
         d["controller"] = {"protocol": variant, "L1": dict(op), "L2": dict(op)}
@@ -103,7 +103,7 @@ def experiment_dict(case: str, variant: str) -> dict:
         return d
     if case == "saturated":
         errors = np.r_[0.0, np.full(N - 1, 2.0)]
-        d = _base(f"paper-saturated-{variant}", 60.0, 3, errors,
+        d = _base(f"paper-saturated-{variant}", 80.0, 3, errors,
                   {"profile": "constant", "speed_mps": 20.0})
         op = {"kind": "saturated", "limit": 1.0}
         d["controller"] = {"protocol": variant, "L1": dict(op), "L2": dict(op)}

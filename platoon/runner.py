@@ -52,9 +52,14 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
     """The plant the experiment names, set to its initial state."""
     x0, v0 = initial_state(exp)
     if exp.plant == "ideal":
+        leader_state = None
+        if exp.actuation.lag_s == 0:
+            prof = leader_profile(exp)
+            leader_state = lambda t: (x0[0] + prof.distance(t), prof.speed(t))  # noqa: E731
         return IdealPlant(
             x0, v0, np.asarray(exp.platoon.length_m), exp.step_s,
             integrator=exp.ideal.integrator, lag_s=exp.actuation.lag_s,
+            leader_state=leader_state,
         )
     from platoon.sumo import SumoPlant
     from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for
@@ -62,10 +67,19 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
     return SumoPlant(sumo_setup(exp, file, out_dir))
 
 
-def _leader_command(exp: Experiment, leader: LeaderProfile):
+def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
+    """The leader's acceleration command at time ``t`` given its current speed.
+
+    A sampled plant (SUMO, ideal ``zoh``) holds the command over the step, so the leader is
+    commanded the acceleration that brings it exactly onto its profile speed at the end of
+    the step.  The ``rk4`` plant evaluates the profile's own derivative at every stage (and
+    resets the leader onto its profile at step ends)."""
     if exp.leader.profile == "traffic":
-        return lambda t: np.nan
-    return leader.accel
+        return lambda t, v0: np.nan
+    if exp.plant == "ideal" and exp.ideal.integrator == "rk4":
+        return lambda t, v0: leader.accel(t)
+    h = exp.step_s
+    return lambda t, v0: (leader.speed(step_start[0] + h) - v0) / h
 
 
 def simulate(
@@ -90,7 +104,8 @@ def simulate(
     lo = -np.asarray(exp.platoon.decel_max_mps2, float)
     hi = np.asarray(exp.platoon.accel_max_mps2, float)
     spacing = np.asarray(exp.platoon.spacing_m, float)
-    lead_cmd = _leader_command(exp, leader)
+    step_start = [0.0]
+    lead_cmd = _leader_command(exp, leader, step_start)
     link = None
     if exp.comms.enabled:
         c = exp.comms
@@ -110,6 +125,7 @@ def simulate(
             first = [True]
 
             def policy(t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+                v_leader = v[0]
                 if sensing.active:
                     x = x + sensing.dx
                     v = v + sensing.dv
@@ -117,11 +133,11 @@ def simulate(
                 if first[0]:
                     first[0] = False
                     raw[:] = u
-                    raw[0] = lead_cmd(t)
+                    raw[0] = lead_cmd(t, v_leader)
                     if link is not None:
                         link.end_evaluation()
                 u = np.clip(u, lo, hi)
-                u[0] = lead_cmd(t)
+                u[0] = lead_cmd(t, v_leader)
                 return u
 
             bar = _progress(exp.steps, quiet, exp.name)
@@ -129,6 +145,7 @@ def simulate(
                 if hook is not None:
                     hook(k, snap)
                 t = snap.time_s
+                step_start[0] = t
                 sensing.begin_step()
                 if link is not None:
                     link.begin_step(k)
