@@ -414,9 +414,9 @@ def validate(exp: Experiment, file: str) -> None:
         raise InputError(f"{exp.output.log_every!r} must be >= 1", file=file,
                          field="output.log_every")
     s = exp.sumo
-    if not 0 <= s.speed_mode <= 63:
-        raise InputError(f"{s.speed_mode!r} is not a SUMO speed mode; allowed: integers 0..63 "
-                         "(a bit set; 0 = the law acts unmodified, 31 = SUMO's default "
+    if not 0 <= s.speed_mode <= 127:
+        raise InputError(f"{s.speed_mode!r} is not a SUMO speed mode; allowed: integers 0..127 "
+                         "(a 7-bit set; 0 = the law acts unmodified, 31 = SUMO's default "
                          "safe-speed clipping)", file=file, field="sumo.speed_mode")
     if "--random" in s.extra_args:
         raise InputError("'--random' is refused: runs must be reproducible; use seed", file=file,

@@ -54,8 +54,10 @@ class Snapshot:
 class Event:
     """Something that happened to a member (or between two) at ``time_s``.
 
-    ``kind`` is one of ``collision``, ``teleport``, ``arrival``, ``removal``,
-    ``emergency-brake``, ``speed-override``, ``member-lost``, ``insertion``.
+    ``kind`` is one of ``collision``, ``teleport``, ``arrival``, ``removal`` (also of
+    background vehicles cleared from the platoon's start), ``emergency-brake``,
+    ``speed-override``, ``cut-in`` (an outside vehicle between two members), ``member-lost``,
+    ``insertion``.
     """
 
     time_s: float

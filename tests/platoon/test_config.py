@@ -48,7 +48,7 @@ def exp(**tables):
         ({"comms": {"enabled": True, "beacon_interval_s": 0.15}},
          r"comms.beacon_interval_s: 0.15 is not a multiple of step_s = 0.1"),
         ({"comms": {"loss": 1.0}}, r"comms.loss: 1.0 is not allowed; must be in \[0, 1\)"),
-        ({"sumo": {"speed_mode": 99}}, r"sumo.speed_mode: 99 is not a SUMO speed mode"),
+        ({"sumo": {"speed_mode": 128}}, r"sumo.speed_mode: 128 is not a SUMO speed mode"),
         ({"sumo": {"extra_args": ["--random"]}}, r"sumo.extra_args: '--random' is refused"),
         ({"platoon": {"size": 3, "ids": ["a", "b", "a"]}},
          r"platoon.ids: duplicate vehicle ids: a"),

@@ -1,0 +1,959 @@
+"""The SUMO plant: the only module of the project that imports libsumo.
+
+libsumo is imported lazily inside the functions that need it, so ``import platoon`` (and
+``import platoon.sumo``) never loads it. One simulation per process: a second running
+:class:`SumoPlant` in the same process is refused (libsumo would silently replace the first).
+
+Insertion
+---------
+The members are written, with one vType each (declared length, minGap, accel, decel), into a
+generated additional file loaded with the scenario's ``.sumocfg``, departing at
+``warmup_s`` with ``insertionChecks="collision"``. With SUMO's default insertion checks a
+platoon closer than SUMO's own safe gap is inserted one vehicle every few steps (measured: at
+25 m/s and 6 m gaps one member per ~1 s); with only the overlap check all N members appear in
+the same step at exactly their ``departPos``/``departSpeed``. Each member gets its own route,
+the suffix of the platoon route that starts on the edge holding its initial position, so
+followers may start on earlier edges than the leader. When other traffic exists (after a
+warm-up), background vehicles overlapping the platoon's insertion footprint are removed just
+before insertion (recorded as ``removal`` events). A member that is still missing after
+:data:`INSERTION_TIMEOUT_S` of simulated time is an :class:`~platoon.errors.InputError`.
+``Snapshot.time_s`` is 0 at the step where the last member appeared (control start).
+
+Position along the route
+------------------------
+``x_i = offset(start edge of i) + departPos_i + vehicle.getDistance(i)``, where the offsets
+are the cumulative lane lengths of the route, junction-internal lanes included. SUMO's
+odometer counts internal lanes, so x is continuous across edges and junctions; with the
+ballistic update each step adds exactly ``(v_k + v_{k+1}) / 2 * dt`` (checked by the tests to
+1e-9 m on all scenarios).
+
+Commanding: setSpeed, not setAcceleration
+-----------------------------------------
+Measured on libsumo 1.28, ballistic update, step 0.1 s, speed mode 0, five vehicles, 60 steps
+of +1.5/+3 then -3/-6 m/s² (beyond the vType's 2.6/4.5): ``setSpeed(v + a dt)`` and
+``setAcceleration(a, dt)`` both realise ``a`` exactly (``|getAcceleration - a| < 3e-13``) and
+identical trajectories; in mode 31 both are clipped identically (+3 → -3.72 into a 6 m gap,
+-6 → -4.5). setAcceleration was 0.1-0.25 µs per call cheaper (0.40 vs 0.52-0.68 µs),
+negligible against the ~1 µs per vehicle of a step. We use ``setSpeed`` because the command
+is a persistent state rather than a timer that lapses after ``duration`` (a missed step keeps
+the speed instead of handing the vehicle to Krauss), the standstill is explicit (the target
+is clipped at 0, no reversing through a negative acceleration), releasing a member to SUMO is
+an explicit ``setSpeed(-1)``, and a speed override is detected by comparing a speed with the
+speed we asked for.
+
+getLeader convention
+--------------------
+``vehicle.getLeader(follower, dist)`` returns ``(leader_id, d)`` with
+``d = geometric gap - minGap(follower)`` (measured: gap 5.9925 m, minGap 2 m, d = 3.9925 m;
+it is negative when the gap is below minGap and stays available while vehicles overlap with
+``--collision.action warn``). ``Snapshot.extra["leader_gap_sumo_m"]`` holds ``d + minGap``
+where the leader found is the predecessor (NaN otherwise); it equals the geometric gap to
+1e-6 m for same-lane consecutive members, across edges and junctions.
+
+Commands and release
+--------------------
+Per step: ``u = policy(t, x, v)``; NaN (and, for a ``traffic`` leader, any value) means "not
+commanded": the member is released once with ``setSpeed(-1)`` and speed mode 31, so SUMO's
+car following drives it with SUMO's own checks (in mode 0 Krauss ignored the speed limit:
+40.8 m/s measured on a 33.33 m/s road). Other commands (±inf included) are clipped to
+``[-decel_max, accel_max]``, passed through the optional first-order lag and sent as
+``setSpeed(max(0, v + a dt))`` under the configured speed mode.
+
+Events (``self.events``)
+------------------------
+``insertion`` (per member; also when a start inside a junction was moved to the next edge),
+``removal`` (background vehicle cleared from the insertion footprint), ``collision``
+(``simulation.getCollisions()``, once per pair; ends control with status ``collision`` when
+``stop_on_collision``), ``teleport`` (``getStartingTeleportIDList``; status ``member-lost``),
+``arrival`` (``getArrivedIDList``; status ``arrived``), ``member-lost`` (a getter raises
+"not known" or returns SUMO's invalid value; status ``member-lost``), ``emergency-brake``
+(``getEmergencyStoppingVehiclesIDList`` or a realised deceleration beyond ``decel_max``),
+``speed-override`` (SUMO's speed differs from the commanded one by more than
+:data:`SPEED_OVERRIDE_TOL_MPS`, e.g. speed mode 31 clipping), ``cut-in`` (``getLeader`` of a
+member is an outsider instead of its predecessor). Episodic kinds are reported when they
+start, not every step. After control ended ``advance`` keeps returning ``None``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from platoon.errors import InputError, SimulationError
+from platoon.plant import Event, Plant, Policy, Snapshot
+
+if TYPE_CHECKING:
+    from platoon.scenarios import Scenario
+
+__all__ = [
+    "COLLISION_ACTIONS",
+    "LEADER_MODES",
+    "SumoPlant",
+    "SumoSetup",
+    "sumo_version",
+]
+
+#: ``--collision.action`` values SUMO accepts.
+COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
+#: ``commanded``: the policy drives the leader; ``traffic``: SUMO's car following drives it.
+LEADER_MODES = ("commanded", "traffic")
+#: Speed mode is a bit set of 7 bits (safe speed, max accel, max decel, right of way, red
+#: light, disregard right of way inside intersections, bit6 = 64: disregard the speed limit):
+#: 0..127. Measured: 31 → capped at lane limit x speedFactor, 95 → not; libsumo silently
+#: masks larger values (128 → 0, 255 → 127, 1000 → 104), so they are refused here.
+SPEED_MODE_MAX = 127
+#: SUMO's default speed mode (all checks on), used for members left to SUMO.
+DEFAULT_SPEED_MODE = 31
+#: Lane-change mode is a bit set of 12 bits (strategic, cooperative, speed gain, keep right,
+#: respect others, sublane; two bits each): 0..4095.
+LANE_CHANGE_MODE_MAX = 4095
+#: SUMO's INVALID_DOUBLE_VALUE, returned by getters for a vehicle not on the road.
+SUMO_INVALID = -1073741824.0
+#: Simulated time allowed for all members to be inserted.
+INSERTION_TIMEOUT_S = 10.0
+#: |v_SUMO - v_commanded| above which a speed override is reported [m/s].
+SPEED_OVERRIDE_TOL_MPS = 1e-6
+#: Default SUMO emergency deceleration; a vType's emergencyDecel is at least its decel.
+DEFAULT_EMERGENCY_DECEL_MPS2 = 9.0
+#: extra_args that would break the plant's invariants.
+_FORBIDDEN_ARGS = {
+    "--random": "seeds from the clock (one-second resolution): runs are not reproducible; "
+                "use the seed field",
+    "--step-length": "set by the step_s field",
+    "--seed": "set by the seed field",
+    "-c": "the configuration is the sumocfg field",
+    "--configuration-file": "the configuration is the sumocfg field",
+    "--error-log": "used by the plant to capture SUMO's messages",
+    "--step-method.ballistic": "the plant relies on the ballistic update",
+}
+
+_version: tuple[int, str] | None = None
+_active: SumoPlant | None = None
+
+
+def sumo_version() -> tuple[int, str] | None:
+    """What the last ``libsumo.start`` returned (API level, ``"SUMO 1.28.0"``), or ``None``."""
+    return _version
+
+
+def _as_array(name: str, value: object, n: int | None, *, positive: bool = False,
+              nonneg: bool = False) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{value!r} is not an array of numbers", field=name) from None
+    if n is not None and arr.shape != (n,):
+        raise InputError(f"has {arr.size} entries, expected {n} (one per member)", field=name)
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{arr.tolist()!r} has non-finite entries", field=name)
+    if positive and np.any(arr <= 0):
+        raise InputError(f"{arr.tolist()!r}: every entry must be > 0", field=name)
+    if nonneg and np.any(arr < 0):
+        raise InputError(f"{arr.tolist()!r}: every entry must be >= 0", field=name)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class SumoSetup:
+    """Everything the SUMO plant needs; filled by the configuration layer.
+
+    Arrays are stored as read-only float copies. ``eq=False``: setups compare (and hash) by
+    identity, since element-wise array comparison has no single truth value.
+
+    Attributes
+    ----------
+    sumocfg : Path
+        The scenario's SUMO configuration (network, background routes).
+    route_id, route_edges
+        Exactly one: a route id of the configuration's route files, or the edge ids.
+    lane : int
+        Lane index on the route's first edge; the platoon follows that lane's connections.
+    lengths_m, min_gap_m, accel_max_mps2, decel_max_mps2
+        Per-member vehicle length, common minGap, and acceleration limits (positive).
+    initial_positions_m : ndarray (N,)
+        Front bumpers along the route, leader first and largest, strictly decreasing with
+        no overlap (``x_{i-1} - x_i >= length_{i-1}``), all >= 0.
+    initial_speeds_mps : ndarray (N,)
+    step_s : float
+        SUMO step length; also the control period.
+    seed : int
+        ``--seed``.
+    speed_mode, lane_change_mode : int
+        Set on every member (speed mode 0: commands are applied exactly; 31 = SUMO's safe
+        default, which clips unsafe commands).
+    collision_action : {"none", "warn", "teleport", "remove"}
+    collision_mingap_factor : float
+        0: a collision is real overlap; 1: gaps below minGap count.
+    check_junctions : bool
+    time_to_teleport_s : float
+        -1 disables teleporting of stuck vehicles.
+    stop_on_collision : bool
+        End control (status ``"collision"``) at the first collision involving a member.
+    lag_s : float
+        First-order actuator lag ``tau a' = u - a``, discretised exactly (zero-order hold):
+        ``a_{k+1} = e^{-dt/tau} a_k + (1 - e^{-dt/tau}) u_k``; 0 = no lag.
+    leader_mode : {"commanded", "traffic"}
+        ``traffic``: the leader is left to SUMO's car following (speed mode 31 and never
+        commanded, whatever the policy returns for it).
+    vehicle_ids : tuple of str, optional
+        Default ``platoon.0`` ... ``platoon.N-1``.
+    warmup_s : float
+        SUMO time simulated before the platoon departs (background traffic fills the road).
+    fcd_output, emission_output : Path, optional
+        SUMO XML outputs.
+    log_emissions : bool
+        Add ``fuel_mg_per_s`` and ``co2_mg_per_s`` (SUMO's HBEFA model) to ``Snapshot.extra``.
+    extra_args : tuple of str
+        Further SUMO options (``--random`` and options the plant sets itself are refused).
+    scenario_file : Path, optional
+        Named in error messages about the route, lane and positions (e.g. the scenario.toml).
+    """
+
+    sumocfg: Path
+    route_id: str | None
+    route_edges: tuple[str, ...] | None
+    lane: int
+    lengths_m: np.ndarray
+    min_gap_m: float
+    accel_max_mps2: np.ndarray
+    decel_max_mps2: np.ndarray
+    initial_positions_m: np.ndarray
+    initial_speeds_mps: np.ndarray
+    step_s: float
+    seed: int
+    speed_mode: int = 0
+    lane_change_mode: int = 0
+    collision_action: str = "warn"
+    collision_mingap_factor: float = 0.0
+    check_junctions: bool = True
+    time_to_teleport_s: float = -1
+    stop_on_collision: bool = True
+    lag_s: float = 0.0
+    leader_mode: str = "commanded"
+    vehicle_ids: tuple[str, ...] | None = None
+    warmup_s: float = 0.0
+    fcd_output: Path | None = None
+    emission_output: Path | None = None
+    log_emissions: bool = False
+    extra_args: tuple[str, ...] = ()
+    scenario_file: Path | None = None
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "sumocfg", Path(self.sumocfg))
+        if (self.route_id is None) == (self.route_edges is None):
+            raise InputError("give exactly one of route_id and route_edges", field="route_id")
+        if self.route_id is not None and (not isinstance(self.route_id, str) or not self.route_id):
+            raise InputError(f"{self.route_id!r} is not a route id", field="route_id")
+        if self.route_edges is not None:
+            edges = tuple(self.route_edges)
+            if not edges or not all(isinstance(e, str) and e for e in edges):
+                raise InputError(f"{self.route_edges!r} is not a non-empty list of edge ids",
+                                 field="route_edges")
+            s(self, "route_edges", edges)
+        for name, hi in (("lane", None), ("seed", None), ("speed_mode", SPEED_MODE_MAX),
+                         ("lane_change_mode", LANE_CHANGE_MODE_MAX)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0 \
+                    or (hi is not None and value > hi):
+                allowed = "an integer >= 0" if hi is None else f"an integer bit set 0..{hi}"
+                raise InputError(f"{value!r} is not allowed ({allowed})", field=name)
+            s(self, name, int(value))
+        lengths = _as_array("lengths_m", self.lengths_m, None, positive=True)
+        n = lengths.size
+        if n == 0:
+            raise InputError("the platoon needs at least one member", field="lengths_m")
+        s(self, "lengths_m", lengths)
+        s(self, "accel_max_mps2", _as_array("accel_max_mps2", self.accel_max_mps2, n,
+                                            positive=True))
+        s(self, "decel_max_mps2", _as_array("decel_max_mps2", self.decel_max_mps2, n,
+                                            positive=True))
+        s(self, "initial_positions_m", _as_array("initial_positions_m",
+                                                 self.initial_positions_m, n))
+        s(self, "initial_speeds_mps", _as_array("initial_speeds_mps", self.initial_speeds_mps,
+                                                n, nonneg=True))
+        for name, lo, strict in (("min_gap_m", 0.0, False), ("step_s", 0.0, True),
+                                 ("collision_mingap_factor", 0.0, False),
+                                 ("lag_s", 0.0, False), ("warmup_s", 0.0, False)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                    or not math.isfinite(value) or value < lo or (strict and value == lo):
+                rel = ">" if strict else ">="
+                raise InputError(f"{value!r} is not allowed (a finite number {rel} {lo})",
+                                 field=name)
+            s(self, name, float(value))
+        tt = self.time_to_teleport_s
+        if isinstance(tt, bool) or not isinstance(tt, (int, float)) or not math.isfinite(tt) \
+                or (tt < 0 and tt != -1):
+            raise InputError(f"{tt!r} is not allowed (seconds >= 0, or -1 to disable)",
+                             field="time_to_teleport_s")
+        if self.collision_action not in COLLISION_ACTIONS:
+            raise InputError(f"{self.collision_action!r} is not allowed (one of "
+                             f"{', '.join(COLLISION_ACTIONS)})", field="collision_action")
+        if self.leader_mode not in LEADER_MODES:
+            raise InputError(f"{self.leader_mode!r} is not allowed (one of "
+                             f"{', '.join(LEADER_MODES)})", field="leader_mode")
+        ids = self.vehicle_ids
+        if ids is None:
+            ids = tuple(f"platoon.{i}" for i in range(n))
+        ids = tuple(ids)
+        if len(ids) != n or not all(isinstance(v, str) and v for v in ids):
+            raise InputError(f"{list(ids)!r}: need {n} non-empty ids", field="vehicle_ids")
+        dup = sorted({v for v in ids if ids.count(v) > 1})
+        if dup:
+            raise InputError(f"duplicate vehicle ids {dup!r} (ids must be unique)",
+                             field="vehicle_ids")
+        s(self, "vehicle_ids", ids)
+        x = self.initial_positions_m
+        if np.any(x < 0):
+            raise InputError(
+                f"{x.tolist()!r}: every member must start on the route (position >= 0): the "
+                "platoon is longer than the road before its leader; start the leader further "
+                "along the route", field="initial_positions_m")
+        if n > 1 and np.any(x[:-1] - x[1:] < lengths[:-1]):
+            raise InputError(f"{x.tolist()!r}: must decrease from the leader with x[i-1] - x[i]"
+                             " >= length[i-1] (no overlap)", field="initial_positions_m")
+        args = tuple(str(a) for a in self.extra_args)
+        for a in args:
+            key = a.split("=", 1)[0]
+            if key in _FORBIDDEN_ARGS:
+                raise InputError(f"{a!r} is not allowed: {_FORBIDDEN_ARGS[key]}",
+                                 field="extra_args")
+        s(self, "extra_args", args)
+        for name in ("fcd_output", "emission_output", "scenario_file"):
+            if getattr(self, name) is not None:
+                s(self, name, Path(getattr(self, name)))
+
+    @property
+    def n(self) -> int:
+        """Number of members."""
+        return int(self.lengths_m.size)
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, n: int, *, spacing_m: float = 10.0,
+                     speed_mps: float = 25.0, length_m: float = 4.0, min_gap_m: float = 2.0,
+                     accel_max_mps2: float = 2.6, decel_max_mps2: float = 4.5,
+                     step_s: float = 0.1, seed: int = 42, **kwargs: object) -> SumoSetup:
+        """A homogeneous platoon on a :class:`platoon.scenarios.Scenario` (tests, examples).
+
+        Members start ``spacing_m`` apart (gap, bumper to bumper) behind the scenario's
+        ``depart_pos_m``, all at ``speed_mps``.
+        """
+        lengths = np.full(n, float(length_m))
+        x = scenario.depart_pos_m - np.arange(n) * (spacing_m + length_m)
+        kwargs.setdefault("warmup_s", scenario.warmup_s)
+        return cls(
+            sumocfg=scenario.sumocfg, route_id=scenario.route,
+            route_edges=scenario.edges, lane=scenario.lane, lengths_m=lengths,
+            min_gap_m=min_gap_m, accel_max_mps2=np.full(n, accel_max_mps2),
+            decel_max_mps2=np.full(n, decel_max_mps2), initial_positions_m=x,
+            initial_speeds_mps=np.full(n, float(speed_mps)), step_s=step_s, seed=seed,
+            scenario_file=scenario.directory / "scenario.toml", **kwargs)
+
+
+# --------------------------------------------------------------------------- network
+
+
+@dataclass
+class _Road:
+    """The platoon's road: route edges, lane on each, and cumulative offsets."""
+
+    edges: list[str]
+    lanes: list[int]              # lane index on each edge
+    lane_lengths: list[float]
+    offsets: np.ndarray           # route position of the start of each edge
+    length_m: float               # route position of the end of the last edge
+    additional_files: list[Path] = field(default_factory=list)
+
+
+def _files_of(cfg: Path, root: ET.Element, option: str) -> list[Path]:
+    node = root.find(f"./input/{option}")
+    if node is None:
+        node = root.find(f".//{option}")
+    if node is None or not node.get("value"):
+        return []
+    return [(cfg.parent / v.strip()).resolve() for v in node.get("value", "").split(",")
+            if v.strip()]
+
+
+def _parse(path: Path, what: str) -> ET.Element:
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InputError(f"malformed {what}: {exc}", file=str(path)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read {what}: {exc.strerror}", file=str(path)) from None
+
+
+def _read_road(setup: SumoSetup) -> _Road:
+    """Read net and routes named by the sumocfg; validate route, lane and positions."""
+    cfg = setup.sumocfg
+    where = str(setup.scenario_file or cfg)
+    root = _parse(cfg, "SUMO configuration")
+    nets = _files_of(cfg, root, "net-file")
+    if len(nets) != 1:
+        raise InputError(f"needs exactly one <net-file>, found {len(nets)}", file=str(cfg),
+                         field="net-file")
+    net = _parse(nets[0], "network")
+    lanes: dict[str, list[tuple[str, float]]] = {}
+    internal_len: dict[str, float] = {}
+    for edge in net.iter("edge"):
+        eid = edge.get("id", "")
+        internal = edge.get("function") == "internal"
+        ls = [(lane.get("id", ""), float(lane.get("length", "nan"))) for lane in
+              edge.iter("lane")]
+        if internal:
+            internal_len.update(ls)
+        else:
+            lanes[eid] = ls
+    conns: dict[tuple[str, int], list[tuple[str, int, str]]] = {}
+    for c in net.iter("connection"):
+        key = (c.get("from", ""), int(c.get("fromLane", "0")))
+        conns.setdefault(key, []).append((c.get("to", ""), int(c.get("toLane", "0")),
+                                          c.get("via", "")))
+    if setup.route_id is not None:
+        routes = _files_of(cfg, root, "route-files")
+        found = None
+        for rf in routes:
+            for r in _parse(rf, "routes file").iter("route"):
+                if r.get("id") == setup.route_id:
+                    found = r
+                    break
+            if found is not None:
+                break
+        if found is None:
+            raise InputError(
+                f"unknown route {setup.route_id!r}: not defined (as a top-level <route id=...>)"
+                f" in {', '.join(str(r) for r in routes) or 'any route file of ' + str(cfg)}",
+                file=where, field="route")
+        edges = found.get("edges", "").split()
+        try:
+            edges = edges * (1 + int(found.get("repeat", "0")))
+        except ValueError:
+            raise InputError(f"route {setup.route_id!r}: repeat={found.get('repeat')!r} is not "
+                             "an integer", file=where, field="route") from None
+    else:
+        edges = list(setup.route_edges or ())
+    if not edges:
+        raise InputError("the route has no edges", file=where, field="route")
+    for e in edges:
+        if e not in lanes:
+            raise InputError(f"unknown edge {e!r}: not in the network {nets[0]}", file=where,
+                             field="route" if setup.route_id else "edges")
+    n_lanes = len(lanes[edges[0]])
+    if setup.lane >= n_lanes:
+        raise InputError(f"lane {setup.lane} is out of range: edge {edges[0]!r} has {n_lanes} "
+                         f"lane(s), indices 0..{n_lanes - 1}", file=where, field="lane")
+    lane_idx = [setup.lane]
+    lane_len = [lanes[edges[0]][setup.lane][1]]
+    offsets = [0.0]
+    for k in range(len(edges) - 1):
+        here, nxt = edges[k], edges[k + 1]
+        options = [c for c in conns.get((here, lane_idx[-1]), []) if c[0] == nxt]
+        if not options:
+            raise InputError(f"lane {lane_idx[-1]} of edge {here!r} has no connection to the "
+                             f"next route edge {nxt!r} (the platoon does not change lanes)",
+                             file=where, field="lane")
+        to_lane, via = options[0][1], options[0][2]
+        seg = 0.0
+        while via:  # chain of junction-internal lanes
+            seg += internal_len.get(via, 0.0)
+            vedge, _, vidx = via.rpartition("_")
+            nexts = [c for c in conns.get((vedge, int(vidx)), []) if c[2]]
+            via = nexts[0][2] if nexts else ""
+        offsets.append(offsets[-1] + lane_len[-1] + seg)
+        lane_idx.append(to_lane)
+        lane_len.append(lanes[nxt][to_lane][1])
+    return _Road(edges=edges, lanes=lane_idx, lane_lengths=lane_len,
+                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
+                 additional_files=_files_of(cfg, root, "additional-files"))
+
+
+# --------------------------------------------------------------------------- the plant
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+class SumoPlant(Plant):
+    """A platoon driven in SUMO through libsumo (see the module docstring for the design).
+
+    Parameters
+    ----------
+    setup : SumoSetup
+
+    Examples
+    --------
+    >>> with SumoPlant(setup) as plant:                       # doctest: +SKIP
+    ...     snap = plant.start()
+    ...     while snap is not None and snap.time_s < 60:
+    ...         snap = plant.advance(policy)
+    """
+
+    def __init__(self, setup: SumoSetup) -> None:
+        super().__init__()
+        self.setup = setup
+        self.n = setup.n
+        self.step_s = setup.step_s
+        self.status = "ok"
+        self.ids = setup.vehicle_ids
+        self._started = False
+        self._closed = False
+        self._tmp: Path | None = None
+        self._t0 = 0.0
+        self.version: tuple[int, str] | None = None
+        #: The reading after the step that ended control (e.g. the collision), if available.
+        self.final_snapshot: Snapshot | None = None
+        n = self.n
+        self._x = np.zeros(n)
+        self._v = np.zeros(n)
+        self._a = np.zeros(n)
+        self._base = np.zeros(n)       # offset of start edge + departPos
+        self._lag_a = np.zeros(n)
+        self._target = np.full(n, np.nan)
+        self._commanded = np.ones(n, dtype=bool)
+        self._released = np.zeros(n, dtype=bool)
+        if setup.leader_mode == "traffic":
+            self._commanded[0] = False
+            self._released[0] = True  # never commanded: SUMO's speed mode and car following
+        self._override = np.zeros(n, dtype=bool)
+        self._emergency = np.zeros(n, dtype=bool)
+        self._cut_in = [""] * n
+        self._collided: set[tuple[str, str]] = set()
+        self._members = set(self.ids)
+        self._index = {v: i for i, v in enumerate(self.ids)}
+
+    # ---------------------------------------------------------------- helpers
+
+    def _event(self, kind: str, vehicle: str, other: str = "", detail: str = "") -> None:
+        self.events.append(Event(self._now(), kind, vehicle, other, detail))
+
+    def _now(self) -> float:
+        if not self._started:
+            return 0.0
+        import libsumo
+
+        return float(libsumo.simulation.getTime()) - self._t0
+
+    def _sumo_messages(self) -> str:
+        if self._tmp is None:
+            return ""
+        try:
+            text = (self._tmp / "sumo-errors.log").read_text(errors="replace").strip()
+        except OSError:
+            return ""
+        return text
+
+    def _write_additional(self, road: _Road) -> Path:
+        s = self.setup
+        lines = ["<additional>"]
+        depart = _fmt(s.warmup_s)
+        for i, vid in enumerate(self.ids):
+            x = float(s.initial_positions_m[i])
+            k = int(np.searchsorted(road.offsets, x, side="right") - 1)
+            pos = x - road.offsets[k]
+            if pos > road.lane_lengths[k]:  # inside a junction: start at the next edge
+                if k + 1 >= len(road.edges):
+                    pos = road.lane_lengths[k]
+                else:
+                    shifted = road.offsets[k + 1] - x
+                    k += 1
+                    pos = 0.0
+                    self._event("insertion", vid, detail=f"initial position {x} m lies inside "
+                                f"a junction; moved {shifted:.3f} m forward to edge "
+                                f"{road.edges[k]!r}")
+            self._base[i] = road.offsets[k] + pos
+            decel = float(s.decel_max_mps2[i])
+            lines.append(
+                f'  <vType id={quoteattr(vid + ".type")} length="{_fmt(s.lengths_m[i])}" '
+                f'minGap="{_fmt(s.min_gap_m)}" accel="{_fmt(s.accel_max_mps2[i])}" '
+                f'decel="{_fmt(decel)}" '
+                f'emergencyDecel="{_fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2))}" '
+                'speedFactor="1" speedDev="0"/>')
+            lines.append(f'  <route id={quoteattr(vid + ".route")} '
+                         f'edges="{" ".join(road.edges[k:])}"/>')
+            lines.append(
+                f'  <vehicle id={quoteattr(vid)} type={quoteattr(vid + ".type")} '
+                f'route={quoteattr(vid + ".route")} depart="{depart}" '
+                f'departLane="{road.lanes[k]}" departPos="{_fmt(pos)}" '
+                f'departSpeed="{_fmt(s.initial_speeds_mps[i])}" insertionChecks="collision"/>')
+            self._start_edge.append((road.edges[k], road.lanes[k], pos))
+        lines.append("</additional>")
+        path = self._tmp / "platoon.add.xml"
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    def _command(self, road: _Road, add: Path) -> list[str]:
+        s = self.setup
+        adds = [str(p) for p in road.additional_files] + [str(add)]
+        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds),
+               "--step-length", _fmt(s.step_s), "--seed", str(s.seed),
+               "--step-method.ballistic", "true",
+               "--collision.action", s.collision_action,
+               "--collision.mingap-factor", _fmt(s.collision_mingap_factor),
+               "--collision.check-junctions", "true" if s.check_junctions else "false",
+               "--time-to-teleport", _fmt(s.time_to_teleport_s),
+               "--no-step-log", "true", "--duration-log.disable", "true",
+               "--error-log", str(self._tmp / "sumo-errors.log")]
+        if s.fcd_output is not None:
+            cmd += ["--fcd-output", str(s.fcd_output)]
+        if s.emission_output is not None:
+            cmd += ["--emission-output", str(s.emission_output)]
+        return cmd + list(s.extra_args)
+
+    def _launch(self, cmd: list[str]) -> None:
+        global _version, _active
+        import libsumo
+
+        # Errors while loading are printed by SUMO's C++ code on the process's stderr (fd 2)
+        # before --error-log is in effect; libsumo's exception says only "Process Error".
+        # Capture fd 2 during start, and echo it afterwards when start succeeds.
+        captured = self._tmp / "sumo-start.log"
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            with open(captured, "wb") as fh:
+                os.dup2(fh.fileno(), 2)
+            try:
+                self.version = tuple(libsumo.start(cmd))
+                failure = None
+            except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+                failure = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        text = captured.read_text(errors="replace").strip()
+        if failure is not None:
+            try:
+                libsumo.close()
+            except Exception:  # noqa: BLE001 - nothing was running
+                pass
+            text = text or self._sumo_messages()
+            raise InputError(f"SUMO refused to start: {failure}"
+                             + (f"\nSUMO said:\n{text}" if text else ""),
+                             file=str(self.setup.sumocfg))
+        if text:
+            print(text, file=sys.stderr)
+        _version = self.version
+        _active = self
+        self._started = True
+
+    # ---------------------------------------------------------------- Plant API
+
+    def start(self) -> Snapshot:
+        """Start SUMO, insert every member and return the snapshot where control begins.
+
+        Raises
+        ------
+        InputError
+            Missing or malformed configuration or network (SUMO's message included), unknown
+            route or edge, lane out of range, platoon longer than the road, a member that
+            cannot be inserted.
+        SimulationError
+            Another SumoPlant is running in this process, or SUMO fails while inserting.
+        """
+        global _active
+        if self._started or self._closed:
+            raise SimulationError("a SumoPlant starts once; create a new one")
+        if _active is not None:
+            raise SimulationError("another SumoPlant is running in this process (libsumo holds "
+                                  "one simulation per process); close it first")
+        s = self.setup
+        if not s.sumocfg.is_file():
+            raise InputError(f"no such SUMO configuration: {s.sumocfg}", field="sumocfg",
+                             file=str(s.scenario_file) if s.scenario_file else None)
+        self._tmp = Path(tempfile.mkdtemp(prefix="platoon-sumo-"))
+        self._start_edge: list[tuple[str, int, float]] = []
+        try:
+            try:
+                road = _read_road(s)
+            except InputError as exc:
+                if "malformed" in str(exc):
+                    # let SUMO speak: its text names file, line and column in its own terms
+                    self._launch(["sumo", "-c", str(s.sumocfg), "--error-log",
+                                  str(self._tmp / "sumo-errors.log")])
+                raise
+            self.road = road
+            if s.initial_positions_m[0] >= road.length_m:
+                raise InputError(
+                    f"leader position {s.initial_positions_m[0]} m is beyond the end of the "
+                    f"route ({road.length_m:.2f} m)", field="depart_pos_m",
+                    file=str(s.scenario_file or s.sumocfg))
+            add = self._write_additional(road)
+            self._launch(self._command(road, add))
+            return self._insert(road)
+        except BaseException:
+            self.close()
+            raise
+
+    def _insert(self, road: _Road) -> Snapshot:
+        import libsumo
+
+        s = self.setup
+        sim, veh = libsumo.simulation, libsumo.vehicle
+        eps = 1e-9
+        try:
+            while sim.getTime() < s.warmup_s - s.step_s / 2:
+                sim.step()
+            self._clear_footprint(libsumo)
+            deadline = sim.getTime() + INSERTION_TIMEOUT_S
+            present = np.zeros(self.n, dtype=bool)
+            while not present.all():
+                if sim.getTime() > deadline + eps:
+                    missing = [v for v, p in zip(self.ids, present, strict=True) if not p]
+                    raise InputError(
+                        f"members {missing} were not inserted within {INSERTION_TIMEOUT_S} s: "
+                        "their start position is occupied or off the lane (check the initial "
+                        "positions against the route, lane and other traffic)"
+                        + self._messages_suffix(), field="initial_positions_m",
+                        file=str(s.scenario_file or s.sumocfg))
+                sim.step()
+                for i, vid in enumerate(self.ids):
+                    if present[i] or veh.getSpeed(vid) == SUMO_INVALID:
+                        continue
+                    present[i] = True
+                    veh.setLaneChangeMode(vid, s.lane_change_mode)
+                    if self._commanded[i]:
+                        veh.setSpeedMode(vid, s.speed_mode)
+                        veh.setSpeed(vid, float(s.initial_speeds_mps[i]))  # hold until control
+                    edge, lane, pos = self._start_edge[i]
+                    self._event("insertion", vid, detail=f"edge {edge} lane {lane} pos {pos:.3f}"
+                                f" m at SUMO time {sim.getTime():.3f} s")
+        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            raise SimulationError(f"SUMO failed while inserting the platoon: {exc}"
+                                  + self._messages_suffix()) from None
+        self._t0 = float(sim.getTime())
+        self.events[:] = [Event(0.0, e.kind, e.vehicle, e.other, e.detail) for e in self.events]
+        snap = self._read(libsumo, first=True)
+        if snap is None:
+            raise SimulationError("a member vanished at insertion" + self._messages_suffix())
+        self._lag_a[:] = 0.0
+        return snap
+
+    def _messages_suffix(self, last_lines: int = 20) -> str:
+        lines = self._sumo_messages().splitlines()
+        if not lines:
+            return ""
+        head = f"(last {last_lines} of {len(lines)} lines)\n" if len(lines) > last_lines else ""
+        return "\nSUMO said:\n" + head + "\n".join(lines[-last_lines:])
+
+    def _clear_footprint(self, libsumo: object) -> None:
+        """Remove background vehicles overlapping the members' start positions."""
+        veh, lane = libsumo.vehicle, libsumo.lane
+        s = self.setup
+        margin = s.min_gap_m + 2 * s.step_s * float(np.max(s.initial_speeds_mps) + 40.0)
+        by_lane: dict[str, list[tuple[float, float]]] = {}
+        for i, (edge, idx, pos) in enumerate(self._start_edge):
+            by_lane.setdefault(f"{edge}_{idx}", []).append(
+                (pos - float(s.lengths_m[i]) - margin, pos + margin))
+        for lane_id, spans in by_lane.items():
+            for other in lane.getLastStepVehicleIDs(lane_id):
+                if other in self._members:
+                    continue
+                front = veh.getLanePosition(other)
+                back = front - veh.getLength(other)
+                if any(back < hi and front > lo for lo, hi in spans):
+                    veh.remove(other)
+                    self._event("removal", other, detail="background vehicle removed from the "
+                                "platoon's insertion footprint")
+
+    def _read(self, libsumo: object, first: bool = False) -> Snapshot | None:
+        """One batched read of every member (direct getters, no subscriptions)."""
+        veh = libsumo.vehicle
+        s = self.setup
+        ids = self.ids
+        try:
+            dist = np.array([veh.getDistance(vid) for vid in ids])
+            v = np.array([veh.getSpeed(vid) for vid in ids])
+            a = np.array([veh.getAcceleration(vid) for vid in ids])
+        except libsumo.TraCIException:  # "Vehicle 'x' is not known": arrived, removed
+            known = set(veh.getIDList())
+            lost = next(vid for vid in ids if vid not in known)
+            self._lose(lost, "no longer in the simulation")
+            return None
+        if np.any(dist == SUMO_INVALID):  # off the road (e.g. while teleporting)
+            self._lose(ids[int(np.argmax(dist == SUMO_INVALID))], "not on the road")
+            return None
+        x = self._base + dist
+        self._x, self._v, self._a = x, v, a
+        gap = np.empty(self.n)
+        gap[0] = np.nan
+        gap[1:] = x[:-1] - x[1:] - s.lengths_m[:-1]
+        look = np.where(np.isfinite(gap[1:]), np.maximum(gap[1:], 0.0) + 50.0, 50.0).tolist()
+        leads = [veh.getLeader(vid, d) for vid, d in zip(ids[1:], look, strict=True)]
+        sg = np.full(self.n, np.nan)
+        for i, lead in enumerate(leads, start=1):
+            who = lead[0] if lead else ""
+            if who == ids[i - 1]:
+                sg[i] = lead[1] + s.min_gap_m
+                intruder = ""
+            else:
+                intruder = who if who and who not in self._members else ""
+            if intruder != self._cut_in[i]:
+                if intruder and not first:
+                    self._event("cut-in", ids[i], intruder, detail=f"{intruder} is between "
+                                f"{ids[i]} and its predecessor {ids[i - 1]}")
+                self._cut_in[i] = intruder
+        extra = {"leader_gap_sumo_m": sg}
+        if s.log_emissions:
+            extra["fuel_mg_per_s"] = np.array([veh.getFuelConsumption(vid) for vid in ids])
+            extra["co2_mg_per_s"] = np.array([veh.getCO2Emission(vid) for vid in ids])
+        t = float(libsumo.simulation.getTime()) - self._t0
+        return Snapshot(time_s=round(t, 9), position_m=x.copy(), speed_mps=v.copy(),
+                        accel_mps2=a.copy(), gap_m=gap, extra=extra)
+
+    def _lose(self, vid: str, why: str) -> None:
+        if self.status == "ok":
+            self.status = "member-lost"
+        self._event("member-lost", vid, detail=why)
+
+    def advance(self, policy: Policy) -> Snapshot | None:
+        """Command one step of ``policy``, step SUMO, read back.
+
+        Returns ``None`` (and sets :attr:`status`) when control cannot go on: a collision
+        involving a member (``stop_on_collision``), a member that arrived, teleported or was
+        removed.
+        """
+        import libsumo
+
+        if not self._started or self._closed:
+            raise SimulationError("advance() needs a started, open SumoPlant")
+        if self.status != "ok":
+            return None
+        s = self.setup
+        sim, veh = libsumo.simulation, libsumo.vehicle
+        dt = s.step_s
+        t = float(sim.getTime()) - self._t0
+        u = np.asarray(policy(t, self._x.copy(), self._v.copy()), dtype=float)
+        if u.shape != (self.n,):
+            raise ValueError(f"policy returned shape {u.shape}, expected ({self.n},)")
+        want = self._commanded & ~np.isnan(u)
+        u = np.clip(np.where(want, u, 0.0), -s.decel_max_mps2, s.accel_max_mps2)
+        if s.lag_s > 0:
+            alpha = math.exp(-dt / s.lag_s)
+            self._lag_a = np.where(want, alpha * self._lag_a + (1 - alpha) * u, self._a)
+            u = self._lag_a
+        target = np.maximum(self._v + u * dt, 0.0)
+        target[~want] = np.nan
+        self._target = target
+        try:
+            ids = self.ids
+            for i in np.flatnonzero(want & self._released):
+                veh.setSpeedMode(ids[i], s.speed_mode)  # back under our control
+            for i in np.flatnonzero(~want & ~self._released):
+                # hand over to SUMO's car following with SUMO's own safety checks (in mode 0
+                # Krauss ignores the speed limit: measured 40.8 m/s on a 33.33 m/s road)
+                veh.setSpeed(ids[i], -1.0)
+                veh.setSpeedMode(ids[i], DEFAULT_SPEED_MODE)
+            self._released = ~want
+            set_speed = veh.setSpeed
+            if want.all():
+                for vid, tv in zip(ids, target.tolist(), strict=True):
+                    set_speed(vid, tv)
+            else:
+                for i in np.flatnonzero(want):
+                    set_speed(ids[i], float(target[i]))
+            sim.step()
+        except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:  # unrelated classes
+            raise SimulationError(f"SUMO failed at t = {t:.3f} s: {exc}"
+                                  + self._messages_suffix()) from None
+        self._step_events(libsumo)
+        if self.status != "ok":
+            if self.status == "collision":
+                # the colliders still exist with collision.action warn: keep the final state
+                self.final_snapshot = self._read(libsumo)
+            return None
+        snap = self._read(libsumo)
+        if snap is None:
+            return None
+        self._check_speeds(libsumo, snap)
+        return snap
+
+    def _step_events(self, libsumo: object) -> None:
+        sim = libsumo.simulation
+        m = self._members
+        for c in sim.getCollisions():
+            if c.collider not in m and c.victim not in m:
+                continue
+            pair = (c.collider, c.victim)
+            if pair in self._collided:
+                continue
+            self._collided.add(pair)
+            me = c.collider if c.collider in m else c.victim
+            other = c.victim if me == c.collider else c.collider
+            self._event("collision", me, other,
+                        detail=f"{c.type} collider {c.collider} ({c.colliderSpeed:.2f} m/s) "
+                        f"victim {c.victim} ({c.victimSpeed:.2f} m/s) on {c.lane} at "
+                        f"{c.pos:.2f} m")
+            if self.setup.stop_on_collision and self.status == "ok":
+                self.status = "collision"
+        for vid in sim.getStartingTeleportIDList():
+            if vid in m:
+                self._event("teleport", vid, detail="SUMO teleported the member")
+                if self.status == "ok":
+                    self.status = "member-lost"
+        for vid in sim.getArrivedIDList():
+            if vid in m:
+                self._event("arrival", vid, detail="reached the end of its route")
+                if self.status == "ok":
+                    self.status = "arrived"
+        for vid in sim.getEmergencyStoppingVehiclesIDList():
+            if vid in m and not self._emergency[self._index[vid]]:
+                self._emergency[self._index[vid]] = True
+                self._event("emergency-brake", vid, detail="SUMO reports an emergency stop")
+
+    def _check_speeds(self, libsumo: object, snap: Snapshot) -> None:
+        s = self.setup
+        hard = snap.accel_mps2 < -s.decel_max_mps2 - 1e-6
+        new = hard & ~self._emergency
+        if new.any():
+            for i in np.flatnonzero(new):
+                self._event("emergency-brake", self.ids[i],
+                            detail=f"deceleration {-snap.accel_mps2[i]:.3f} m/s² beyond "
+                            f"decel_max {s.decel_max_mps2[i]:.3f}")
+        self._emergency = hard | (self._emergency & (snap.accel_mps2 < 0))
+        with np.errstate(invalid="ignore"):  # NaN target (not commanded) compares False
+            over = np.abs(snap.speed_mps - self._target) > SPEED_OVERRIDE_TOL_MPS
+        new = over & ~self._override
+        if new.any():
+            for i in np.flatnonzero(new):
+                self._event("speed-override", self.ids[i],
+                            detail=f"commanded {self._target[i]:.4f} m/s, SUMO drove "
+                            f"{snap.speed_mps[i]:.4f} m/s (speed mode {s.speed_mode})")
+        self._override = over
+
+    def sumo_version(self) -> tuple[int, str] | None:
+        """What ``libsumo.start`` returned for this plant (record it with the run)."""
+        return self.version
+
+    def close(self) -> None:
+        """Close SUMO and delete the temporary files (idempotent)."""
+        global _active
+        if self._closed:
+            return
+        self._closed = True
+        if self._started:
+            import libsumo
+
+            try:
+                libsumo.close()
+            except Exception:  # noqa: BLE001 - closing must not mask the real error
+                pass
+            if _active is self:
+                _active = None
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
