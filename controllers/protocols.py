@@ -1,0 +1,580 @@
+"""Second- and higher-order consensus protocols built from first-order operators.
+
+All protocols compute the commands of all ``N`` vehicles in one vectorised call and check the
+paper's assumptions when constructed, so an inadmissible protocol cannot be built:
+
+* every relative operator's graph has a directed spanning tree rooted at the leader
+  (vehicle 0); for time-varying operators this is the necessary condition on the union graph,
+  and :func:`check_joint_connectivity` checks paper Prop. 3 over time windows;
+* all operators act on the same number of vehicles;
+* in compositions (:class:`Compositional`, :class:`NaiveSerial`, :class:`CompositionalN`) a
+  delayed or absolute (non-relative) operator may only be the outermost one (paper Sec. IV-C and
+  the appendix counterexample); an absolute outermost operator (the paper's GPS case study)
+  is allowed with a warning that Assumption 1 is relaxed.
+
+Neighbour information comes from a *link* (:class:`Link`): ``link.neighbours(signal, values,
+graph)`` returns, edge-aligned, what each receiver knows of its neighbour's ``signal`` whose
+true current values are ``values``. ``link=None`` means ideal, instantaneous sensing
+(:class:`IdealLink`). Delayed operators never ask the link: they use their own history, pushed
+by the protocol's ``record``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import typing
+import warnings
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import final
+
+import numpy as np
+import numpy.typing as npt
+
+from controllers.errors import AssumptionError, ControllerError, GraphError
+from controllers.graphs import Graph, _format_vehicles
+from controllers.operators import Operator, Saturated, TimeVarying
+
+__all__ = [
+    "PROTOCOLS",
+    "Compositional",
+    "CompositionalN",
+    "Conventional",
+    "IdealLink",
+    "Link",
+    "NaiveSerial",
+    "SecondOrderProtocol",
+    "check_joint_connectivity",
+]
+
+FloatArray = npt.NDArray[np.float64]
+ArrayLike = npt.ArrayLike
+
+
+class Link(typing.Protocol):
+    """What receivers know of their neighbours' signals (ideal sensing, V2V with delays, ...)."""
+
+    def neighbours(self, signal: str, values: FloatArray, graph: Graph) -> FloatArray:
+        """Edge-aligned ``(E,)`` values of ``signal`` as known by ``graph.rows[e]`` about
+        ``graph.cols[e]``, given the senders' true current ``values`` (shape ``(N,)``)."""
+        ...
+
+
+@final
+class IdealLink:
+    """Ideal, instantaneous link: ``neighbours(...) = values[graph.cols]``."""
+
+    def neighbours(self, signal: str, values: FloatArray, graph: Graph) -> FloatArray:
+        """The senders' current values, edge-aligned."""
+        return np.asarray(values, dtype=np.float64)[graph.cols]
+
+
+# --------------------------------------------------------------------------------------------
+# assumption checks
+# --------------------------------------------------------------------------------------------
+
+
+def _kind(op: Operator) -> str:
+    if isinstance(op, Saturated):
+        return f"Saturated({_kind(op.inner)})"
+    return type(op).__name__
+
+
+def _check_operators(
+    operators: Sequence[Operator], labels: Sequence[str], composed: bool, stacklevel: int = 4
+) -> tuple[Operator, ...]:
+    """Validate and label the operators of a protocol (see the module docstring)."""
+    ops = tuple(operators)
+    for op, label in zip(ops, labels, strict=True):
+        if not isinstance(op, Operator):
+            raise ControllerError(f"{label}: expected an Operator, got {type(op).__name__}")
+    outer = labels[-1]
+    if composed:
+        for op, label in zip(ops[:-1], labels[:-1], strict=True):
+            if op.delayed:
+                raise AssumptionError(
+                    f"{label}: a delayed operator ({_kind(op)}) may only be the outermost "
+                    f"operator {outer} (the paper's appendix: delayed inner operators break the "
+                    f"relative-feedback assumption)"
+                )
+            if not op.relative:
+                raise AssumptionError(
+                    f"{label}: an absolute (non-relative) operator ({_kind(op)}) may only be "
+                    f"the outermost operator {outer} (paper Assumption 1: inner operators must "
+                    f"implement relative feedback)"
+                )
+    n0 = ops[0].n
+    for op, label in zip(ops[1:], labels[1:], strict=True):
+        if op.n != n0:
+            raise AssumptionError(f"{label}: operator has {op.n} vehicles but {labels[0]} has {n0}")
+    for op, label in zip(ops, labels, strict=True):
+        if op.relative:
+            op.graph.check_spanning_tree(label)
+    if composed and not ops[-1].relative:
+        warnings.warn(
+            f"{outer}: {_kind(ops[-1])} is absolute feedback; Assumption 1 (relative feedback) "
+            f"is relaxed for the outermost operator, as in the paper's GPS case study, so "
+            f"Theorem 1 does not guarantee consensus",
+            UserWarning,
+            stacklevel=stacklevel,
+        )
+    names: dict[int, list[str]] = {}
+    for op, label in zip(ops, labels, strict=True):
+        names.setdefault(id(op), []).append(label)
+    for op in ops:
+        op.label = "/".join(names[id(op)])
+    return ops
+
+
+def _offsets(offsets: ArrayLike | None, n: int) -> FloatArray:
+    if offsets is None:
+        return np.zeros(n)
+    arr = np.asarray(offsets, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ControllerError(f"offsets: must have shape ({n},), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        k = int(np.flatnonzero(~np.isfinite(arr))[0])
+        raise ControllerError(f"offsets: must be finite, got {float(arr[k])} at vehicle {k}")
+    return arr.copy()
+
+
+def _accel_limits(
+    limits: tuple[ArrayLike, ArrayLike] | None, n: int
+) -> tuple[FloatArray, FloatArray] | None:
+    if limits is None:
+        return None
+    try:
+        lo_raw, hi_raw = limits
+    except (TypeError, ValueError) as exc:
+        raise ControllerError("accel_limits: must be a pair (lo, hi) of (N,) arrays") from exc
+    out = []
+    for name, raw in (("lo", lo_raw), ("hi", hi_raw)):
+        arr = np.asarray(raw, dtype=np.float64)
+        try:
+            arr = np.broadcast_to(arr, (n,)).copy()
+        except ValueError as exc:
+            raise ControllerError(
+                f"accel_limits: {name} must be a scalar or have shape ({n},), got {arr.shape}"
+            ) from exc
+        if np.isnan(arr).any():
+            raise ControllerError(f"accel_limits: {name} contains NaN")
+        out.append(arr)
+    lo, hi = out
+    if (lo > hi).any():
+        k = int(np.flatnonzero(lo > hi)[0])
+        raise ControllerError(
+            f"accel_limits: lo > hi at vehicle {k} ({float(lo[k])} > {float(hi[k])})"
+        )
+    return lo, hi
+
+
+def _signal(values: ArrayLike, n: int, what: str) -> FloatArray:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ControllerError(f"{what}: must have shape ({n},), got shape {arr.shape}")
+    return arr
+
+
+# --------------------------------------------------------------------------------------------
+# second-order protocols
+# --------------------------------------------------------------------------------------------
+
+
+class SecondOrderProtocol(ABC):
+    """Common interface of the second-order laws ``x'' = u(t, x, v)`` (double integrators).
+
+    Parameters
+    ----------
+    offsets
+        Formation offsets ``d_ref`` (shape ``(N,)``); the law acts on ``x - d_ref``.
+    accel_limits
+        Optional pair ``(lo, hi)`` of ``(N,)`` arrays (or scalars); the output is clipped.
+    """
+
+    signals: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        operators: Sequence[Operator],
+        labels: Sequence[str],
+        composed: bool,
+        offsets: ArrayLike | None,
+        accel_limits: tuple[ArrayLike, ArrayLike] | None,
+    ) -> None:
+        self.operators = _check_operators(operators, labels, composed)
+        self.n = self.operators[0].n
+        self.offsets = _offsets(offsets, self.n)
+        self.accel_limits = _accel_limits(accel_limits, self.n)
+
+    def _inputs(self, x: ArrayLike, v: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        return _signal(x, self.n, "x") - self.offsets, _signal(v, self.n, "v")
+
+    def _output(self, u: FloatArray) -> FloatArray:
+        if self.accel_limits is None:
+            return u
+        return np.clip(u, self.accel_limits[0], self.accel_limits[1])
+
+    @abstractmethod
+    def accel(self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None) -> FloatArray:
+        """Commanded accelerations ``u``, shape ``(N,)``."""
+
+    @abstractmethod
+    def record(self, t: float, x: ArrayLike, v: ArrayLike) -> None:
+        """Push the signals the delayed operators need (call once per step with the state)."""
+
+    def reset(self) -> None:
+        """Forget the history of every operator."""
+        for op in self.operators:
+            op.reset()
+
+
+def _ask(link: Link | None, op: Operator, signal: str, values: FloatArray) -> FloatArray | None:
+    if link is None or op.delayed:
+        return None
+    return np.asarray(link.neighbours(signal, values, op.graph), dtype=np.float64)
+
+
+@final
+class Compositional(SecondOrderProtocol):
+    """Compositional consensus, paper eq. (second-controller).
+
+    ``u = -L2(v + L1(x, t), t) - d/dt L1(x, t)``
+
+    closes the loop ``(d/dt + L2) o (d/dt + L1) (x) = 0`` (paper eq. (nonlinear_serial), n = 2).
+    ``L1`` must be relative and undelayed; ``L2`` may be delayed (DelayedRelative) or absolute
+    (DelayedAbsolute, with a warning). Signals: ``"position"`` and ``"speed"`` on L1's graph;
+    ``"speed"`` and ``"L1x"`` (each vehicle's own ``L1(x)`` value) on L2's graph.
+    """
+
+    signals = ("position", "speed", "L1x")
+
+    def __init__(
+        self,
+        L1: Operator,  # noqa: N803 - the paper's name
+        L2: Operator,  # noqa: N803
+        offsets: ArrayLike | None = None,
+        accel_limits: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> None:
+        super().__init__((L1, L2), ("L1", "L2"), True, offsets, accel_limits)
+        self.L1, self.L2 = self.operators
+
+    def accel(self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None) -> FloatArray:
+        xt, v = self._inputs(x, v)
+        L1, L2 = self.L1, self.L2
+        px = _ask(link, L1, "position", xt)
+        pv = _ask(link, L1, "speed", v)
+        e = L1.value(xt, t, px)
+        edot = L1.rate(xt, v, t, px, pv)
+        if link is None or L2.delayed:
+            ny = None
+        else:
+            ny = _ask(link, L2, "speed", v) + _ask(link, L2, "L1x", e)
+        return self._output(-L2.value(v + e, t, ny) - edot)
+
+    def record(self, t: float, x: ArrayLike, v: ArrayLike) -> None:
+        xt, v = self._inputs(x, v)
+        self.L1.record(t, xt)
+        self.L2.record(t, v + self.L1.value(xt, t))
+
+
+@final
+class Conventional(SecondOrderProtocol):
+    """Conventional second-order consensus, paper eq. (2ndconventional).
+
+    ``u = -L_vel(v, t) - L_pos(x, t)``; with saturated operators
+    ``u = -sat(L v) - sat(L x)`` (paper Sec. V-B). Signals: ``"position"``, ``"speed"``.
+    """
+
+    signals = ("position", "speed")
+
+    def __init__(
+        self,
+        L_pos: Operator,  # noqa: N803 - the paper's name
+        L_vel: Operator,  # noqa: N803
+        offsets: ArrayLike | None = None,
+        accel_limits: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> None:
+        super().__init__((L_pos, L_vel), ("L_pos", "L_vel"), False, offsets, accel_limits)
+        self.L_pos, self.L_vel = self.operators
+
+    def accel(self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None) -> FloatArray:
+        xt, v = self._inputs(x, v)
+        u = -self.L_vel.value(v, t, _ask(link, self.L_vel, "speed", v))
+        u = u - self.L_pos.value(xt, t, _ask(link, self.L_pos, "position", xt))
+        return self._output(u)
+
+    def record(self, t: float, x: ArrayLike, v: ArrayLike) -> None:
+        xt, v = self._inputs(x, v)
+        self.L_pos.record(t, xt)
+        self.L_vel.record(t, v)
+
+
+@final
+class NaiveSerial(SecondOrderProtocol):
+    """Naive serial consensus, paper eq. (2ndserial).
+
+    ``u = -(L1 + L2)(v) - L2(L1(x))``, each operator applied to ``v`` separately and summed;
+    with ``L1 = L2 = sat(L_path .)`` this is ``-2 sat(L v) - sat(L sat(L x))`` (Sec. V-B). With
+    linear time-invariant operators it coincides with :class:`Compositional`. A delayed ``L2``
+    keeps two histories (of ``v`` and of ``L1(x)``). Signals: ``"position"``, ``"speed"``,
+    ``"L1x"``.
+    """
+
+    signals = ("position", "speed", "L1x")
+
+    def __init__(
+        self,
+        L1: Operator,  # noqa: N803 - the paper's name
+        L2: Operator,  # noqa: N803
+        offsets: ArrayLike | None = None,
+        accel_limits: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> None:
+        super().__init__((L1, L2), ("L1", "L2"), True, offsets, accel_limits)
+        self.L1, self.L2 = self.operators
+        # L2 acts on two signals; a delayed L2 needs a second, independent history.
+        self._L2_of_L1x = copy.deepcopy(self.L2) if self.L2.delayed else self.L2
+
+    def accel(self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None) -> FloatArray:
+        xt, v = self._inputs(x, v)
+        L1, L2 = self.L1, self.L2
+        e = L1.value(xt, t, _ask(link, L1, "position", xt))
+        u = -L1.value(v, t, _ask(link, L1, "speed", v)) - L2.value(v, t, _ask(link, L2, "speed", v))
+        u = u - self._L2_of_L1x.value(e, t, _ask(link, self._L2_of_L1x, "L1x", e))
+        return self._output(u)
+
+    def record(self, t: float, x: ArrayLike, v: ArrayLike) -> None:
+        xt, v = self._inputs(x, v)
+        self.L2.record(t, v)
+        self._L2_of_L1x.record(t, self.L1.value(xt, t))
+
+    def reset(self) -> None:
+        super().reset()
+        self._L2_of_L1x.reset()
+
+
+PROTOCOLS: dict[str, type[SecondOrderProtocol]] = {
+    "compositional": Compositional,
+    "conventional": Conventional,
+    "naive": NaiveSerial,
+}
+
+
+# --------------------------------------------------------------------------------------------
+# n-th order compositional consensus
+# --------------------------------------------------------------------------------------------
+
+
+_STATE_SIGNALS = ("position", "speed", "acceleration", "jerk")
+
+
+@final
+class CompositionalN:
+    """Compositional consensus of order ``n``, paper eq. (nonlinear_serial) / (controller_nthorder).
+
+    The closed loop ``(d/dt + L_n) o ... o (d/dt + L_1)(x) = 0`` in state-space form
+    (paper eq. (statespace)):
+
+    ``xi_1 = x``, ``xi_{k+1} = xi_k' + L_k(xi_k, t)``, ``xi_k' = -L_k(xi_k, t) + xi_{k+1}``,
+    ``xi_n' = -L_n(xi_n, t)``.
+
+    :meth:`accel` returns the implied highest derivative
+
+    ``x^(n) = -L_n(xi_n, t) - sum_{k<n} d^(n-k)/dt^(n-k) L_k(xi_k, t)``,
+
+    where every ``xi_k^(j)`` (``j <= n-k``) follows from ``x, x', ..., x^(n-1)`` through
+    ``xi_{k+1}^(j) = xi_k^(j+1) + d^j/dt^j L_k(xi_k, t)`` using each operator's analytic
+    ``derivative``. Inner operators must be relative and undelayed; an inner operator that is
+    less smooth than Assumption 4 asks (``L_k in C^(n-1-k)``) triggers a warning.
+
+    Signals asked from a link: ``"position"``, ``"speed"``, ``"acceleration"``, ``"jerk"``,
+    ``"x^(j)"`` for the derivatives of ``xi_1 = x`` and ``"xi{k}^(j)"`` for ``k >= 2``.
+    """
+
+    def __init__(
+        self,
+        operators: Sequence[Operator],
+        offsets: ArrayLike | None = None,
+        accel_limits: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> None:
+        ops = tuple(operators)
+        if len(ops) < 1:
+            raise ControllerError("CompositionalN: needs at least one operator")
+        self.order = len(ops)
+        labels = [f"L{k + 1}" for k in range(self.order)]
+        self.operators = _check_operators(ops, labels, True, stacklevel=3)
+        n = self.order
+        for k, (op, label) in enumerate(zip(self.operators[:-1], labels[:-1], strict=True)):
+            needed = n - 2 - k  # Assumption 4: L_k in C^(n-1-k), k 1-based
+            if op.smoothness < needed:
+                warnings.warn(
+                    f"{label}: {_kind(op)} is only C^{int(op.smoothness)} but Assumption 4 asks "
+                    f"{label} in C^{needed} for order {n}; its derivative of order {n - 1 - k} "
+                    f"is used almost everywhere and Theorem 1 does not guarantee consensus",
+                    UserWarning,
+                    stacklevel=2,
+                )
+        self.n = self.operators[0].n
+        self.offsets = _offsets(offsets, self.n)
+        self.accel_limits = _accel_limits(accel_limits, self.n)
+        names = [_STATE_SIGNALS[j] if j < len(_STATE_SIGNALS) else f"x^({j})" for j in range(n)]
+        names += [f"xi{k}^({j})" for k in range(2, n + 1) for j in range(n - k + 1)]
+        self.signals: tuple[str, ...] = tuple(names)
+
+    @staticmethod
+    def _signal_name(k: int, j: int) -> str:
+        if k == 1:
+            return _STATE_SIGNALS[j] if j < len(_STATE_SIGNALS) else f"x^({j})"
+        return f"xi{k}^({j})"
+
+    def _states(self, states: Sequence[ArrayLike]) -> list[FloatArray]:
+        if len(states) != self.order:
+            raise ControllerError(
+                f"CompositionalN: states must be [x, x', ..., x^({self.order - 1})] "
+                f"({self.order} arrays), got {len(states)}"
+            )
+        out = [_signal(s, self.n, f"states[{j}]") for j, s in enumerate(states)]
+        out[0] = out[0] - self.offsets
+        return out
+
+    def _xi_derivatives(
+        self, t: float, states: list[FloatArray], link: Link | None
+    ) -> tuple[list[list[FloatArray]], list[list[FloatArray]]]:
+        """``xi[k][j] = xi_{k+1}^(j)`` for ``j <= n-1-k`` and ``dl[k][j] = d^j L_{k+1}(xi_{k+1})``
+        (0-based ``k``; the outermost keeps ``j = 0`` only)."""
+        n = self.order
+        xi: list[list[FloatArray]] = [list(states)]
+        dl: list[list[FloatArray]] = []
+        for k in range(n):
+            op = self.operators[k]
+            derivs = xi[k]
+            nbrs = None
+            if link is not None and not op.delayed:
+                nbrs = [
+                    np.asarray(
+                        link.neighbours(self._signal_name(k + 1, j), d, op.graph), dtype=float
+                    )
+                    for j, d in enumerate(derivs)
+                ]
+            dl.append([op.derivative(derivs, t, j, nbrs) for j in range(len(derivs))])
+            if k + 1 < n:
+                xi.append([derivs[j + 1] + dl[k][j] for j in range(len(derivs) - 1)])
+        return xi, dl
+
+    def accel(self, t: float, states: Sequence[ArrayLike], link: Link | None = None) -> FloatArray:
+        """``x^(n)`` given ``states = [x, x', ..., x^(n-1)]`` (shape ``(N,)`` each)."""
+        n = self.order
+        xi, dl = self._xi_derivatives(t, self._states(states), link)
+        u = -dl[n - 1][0]
+        for k in range(n - 1):
+            u = u - dl[k][n - 1 - k]
+        if self.accel_limits is None:
+            return u
+        return np.clip(u, self.accel_limits[0], self.accel_limits[1])
+
+    def xi_from_states(self, t: float, states: Sequence[ArrayLike]) -> FloatArray:
+        """``[xi_1, ..., xi_n]`` (shape ``(n, N)``) from ``[x, ..., x^(n-1)]`` (ideal sensing)."""
+        xi, _ = self._xi_derivatives(t, self._states(states), None)
+        return np.stack([xi[k][0] for k in range(self.order)])
+
+    def xi_rhs(self, t: float, xi: Sequence[ArrayLike] | FloatArray) -> FloatArray:
+        """Right-hand side of paper eq. (statespace), shape ``(n, N)``:
+        ``xi_k' = -L_k(xi_k, t) + xi_{k+1}``, ``xi_n' = -L_n(xi_n, t)``."""
+        if len(xi) != self.order:
+            raise ControllerError(
+                f"CompositionalN: xi must hold {self.order} arrays, got {len(xi)}"
+            )
+        parts = [_signal(s, self.n, f"xi[{k}]") for k, s in enumerate(xi)]
+        out = np.empty((self.order, self.n))
+        for k, op in enumerate(self.operators):
+            out[k] = -op.value(parts[k], t)
+            if k + 1 < self.order:
+                out[k] += parts[k + 1]
+        return out
+
+    def record(self, t: float, states: Sequence[ArrayLike]) -> None:
+        """Push ``xi_k(t)`` to each operator's history (only delayed ones keep it)."""
+        xi = self.xi_from_states(t, states)
+        for k, op in enumerate(self.operators):
+            op.record(t, xi[k])
+
+    def reset(self) -> None:
+        """Forget the history of every operator."""
+        for op in self.operators:
+            op.reset()
+
+
+# --------------------------------------------------------------------------------------------
+# joint connectivity (paper Prop. 3)
+# --------------------------------------------------------------------------------------------
+
+
+def check_joint_connectivity(
+    op: TimeVarying,
+    window_s: float,
+    horizon_s: float,
+    delta: float,
+    label: str = "L1",
+    step_s: float | None = None,
+) -> None:
+    """Check joint connectivity of a time-varying operator, paper Prop. 3.
+
+    For every window ``[t, t + T]`` with ``t = 0, step_s, 2 step_s, ...`` and
+    ``t + T <= horizon_s``, the ``delta``-digraph of ``A(t) = int_t^{t+T} W(tau) dtau``
+    (edges with ``A_ij >= delta``; ``W(t) = k D(t) W``) must contain a directed spanning tree
+    rooted at the leader (vehicle 0).
+
+    Parameters
+    ----------
+    op
+        The :class:`TimeVarying` operator.
+    window_s, horizon_s, delta
+        ``T`` (s), the horizon (s, ``>= T``) and the threshold ``delta > 0``.
+    label
+        Operator label used in the message.
+    step_s
+        Grid step of the window starts (s); defaults to ``T / 4``.
+
+    Raises
+    ------
+    GraphError
+        Naming the first failing window and the unreachable vehicles.
+    """
+    if not isinstance(op, TimeVarying):
+        raise ControllerError(
+            f"{label}: joint connectivity applies to TimeVarying operators, got {type(op).__name__}"
+        )
+    values = {"window_s": window_s, "horizon_s": horizon_s, "delta": delta}
+    if step_s is not None:
+        values["step_s"] = step_s
+    for name, value in values.items():
+        fv = float(value)
+        if not math.isfinite(fv) or fv <= 0.0:
+            raise ControllerError(f"{label}: {name} must be finite and > 0, got {fv}")
+    window, horizon = float(window_s), float(horizon_s)
+    if horizon < window:
+        raise ControllerError(
+            f"{label}: horizon_s ({horizon}) must be at least window_s ({window})"
+        )
+    step = window / 4.0 if step_s is None else float(step_s)
+    starts = np.arange(0.0, horizon - window + 1e-12 * horizon, step)
+    g = op.graph
+    for t0 in starts:
+        integrated = op.weighted_adjacency_integral(float(t0), float(t0) + window)
+        keep = integrated.data >= delta
+        pruned = Graph(_masked(integrated, keep), name=f"{g.name} delta-graph")
+        unreachable = np.flatnonzero(~pruned.reachable_from(0))
+        if unreachable.size:
+            raise GraphError(
+                f"{label} ({g.name}): not jointly connected over the window "
+                f"[{t0:.6g}, {t0 + window:.6g}] s: the delta-graph (delta = {float(delta):g}) of "
+                f"the integrated adjacency has no directed spanning tree rooted at the leader "
+                f"(vehicle 0); unreachable vehicles: {_format_vehicles(unreachable)}"
+            )
+
+
+def _masked(matrix: typing.Any, keep: npt.NDArray[np.bool_]) -> typing.Any:
+    out = matrix.copy()
+    out.data = np.where(keep, out.data, 0.0)
+    out.eliminate_zeros()
+    return out
