@@ -9,6 +9,7 @@ snapshot with the command applied over the step and the acceleration the plant r
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,10 +97,11 @@ def simulate(
     faults).
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     leader = leader_profile(exp)
     protocol = build_protocol(exp, leader, file)
-    rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
+    plant = make_plant(exp, file, out_dir)  # validates the SUMO setup before anything is written
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
     n = exp.n
     lo = -np.asarray(exp.platoon.decel_max_mps2, float)
     hi = np.asarray(exp.platoon.accel_max_mps2, float)
@@ -113,12 +115,17 @@ def simulate(
     sensing = Sensing(n, exp.sensing.position_noise_m, exp.sensing.speed_noise_mps, exp.seed)
     every = exp.output.log_every
     started = time.perf_counter()
-    plant = make_plant(exp, file, out_dir)
     logger = None
     status = "ok"
     try:
         with plant:
-            snap = plant.start()
+            try:
+                snap = plant.start()
+            except BaseException:
+                if created:  # refused at start (e.g. SUMO's own checks): leave nothing behind
+                    shutil.rmtree(out_dir, ignore_errors=True)
+                raise
+            rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
             extra = tuple(snap.extra)
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, extra)
             raw = np.zeros(n)
@@ -182,7 +189,8 @@ def simulate(
             logger.abort()
         raise
     finally:
-        rd.write_events(out_dir / rd.EVENTS, plant.events)
+        if out_dir.is_dir() and (out_dir / rd.CONFIG).exists():
+            rd.write_events(out_dir / rd.EVENTS, plant.events)
     wall = time.perf_counter() - started
     metrics = _metrics(out_dir, exp, status)
     metrics.update(

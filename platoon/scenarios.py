@@ -24,7 +24,10 @@ The package is installed non-editable, so the scenarios directory is not found r
 1. an explicit ``path`` argument (an error if it is not a directory);
 2. the environment variable ``$PLATOON_SCENARIOS`` (an error if set but not a directory);
 3. ``sumo_scenarios/`` in the current working directory or any of its ancestors;
-4. ``sumo_scenarios/`` next to any ancestor of ``near`` (e.g. the experiment file's path).
+4. ``sumo_scenarios/`` next to any ancestor of ``near`` (e.g. the experiment file's path);
+5. the copy installed with the package (``pip install .`` installs the repository's
+   ``sumo_scenarios/`` as the data package ``sumo_scenarios``), so the shipped scenarios work
+   from any directory.
 
 :data:`SCENARIOS_DIR` is that rule evaluated lazily (``None`` when nothing is found); nothing
 is probed at import time.
@@ -105,7 +108,22 @@ def find_scenarios_dir(path: str | os.PathLike | None = None, near: str | os.Pat
     found = _search_upwards(Path.cwd())
     if found is None and near is not None:
         found = _search_upwards(Path(near).parent if Path(near).is_file() else Path(near))
+    if found is None:
+        found = _installed_scenarios()
     return found
+
+
+def _installed_scenarios() -> Path | None:
+    from importlib.util import find_spec
+
+    spec = find_spec(SCENARIOS_DIRNAME)
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    for location in spec.submodule_search_locations:
+        p = Path(location)
+        if p.is_dir() and any(p.glob(f"*/{SCENARIO_FILE}")):
+            return p
+    return None
 
 
 def __getattr__(name: str) -> Path | None:

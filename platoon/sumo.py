@@ -164,6 +164,24 @@ def _as_array(name: str, value: object, n: int | None, *, positive: bool = False
     return arr
 
 
+def _sumo_load_messages(sumocfg: Path, timeout_s: float = 30.0) -> str:
+    """What the ``sumo`` binary of the eclipse-sumo wheel prints when loading ``sumocfg``."""
+    import subprocess
+
+    from platoon.scenarios import _sumo_tool
+
+    exe, env = _sumo_tool("sumo")
+    try:
+        out = subprocess.run([str(exe), "-c", str(sumocfg), "--end", "0", "--no-step-log"],
+                             capture_output=True, text=True, env=env, timeout=timeout_s)
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+    text = (out.stderr or "").strip()
+    if out.returncode < 0:
+        text += f"\n(SUMO crashed loading it: signal {-out.returncode})"
+    return text.strip()
+
+
 @dataclass(frozen=True, eq=False)
 class SumoSetup:
     """Everything the SUMO plant needs; filled by the configuration layer.
@@ -681,9 +699,12 @@ class SumoPlant(Plant):
                 road = _read_road(s)
             except InputError as exc:
                 if "malformed" in str(exc):
-                    # let SUMO speak: its text names file, line and column in its own terms
-                    self._launch(["sumo", "-c", str(s.sumocfg), "--error-log",
-                                  str(self._tmp / "sumo-errors.log")])
+                    # Let SUMO speak (its text names file, line and column in its own terms),
+                    # but in a child process: some malformed networks crash SUMO outright
+                    # (a segmentation fault), which in-process would kill the interpreter.
+                    said = _sumo_load_messages(s.sumocfg)
+                    if said:
+                        raise InputError(f"{exc}\nSUMO said:\n{said}") from None
                 raise
             self.road = road
             if s.initial_positions_m[0] >= road.length_m:

@@ -57,7 +57,8 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
         raise InputError(
             f"the platoon ({x0[0] - x0[-1] + lengths[-1]:.1f} m long) does not fit behind the "
             f"leader's departure position {depart!r} m; raise sumo.depart_pos_m to at least "
-            f"{x0[0] - x0[-1]:.1f}", file=file, field="sumo.depart_pos_m")
+            f"{x0[0] - x0[-1]:.1f} on a road that long, or use fewer vehicles",
+            file=file, field="sumo.depart_pos_m")
     out = Path(out_dir) if out_dir is not None else None
     try:
         return SumoSetup(

@@ -62,7 +62,8 @@ def test_locating_rule(tmp_path, monkeypatch):
     elsewhere = tmp_path / "a" / "b"
     elsewhere.mkdir(parents=True)
     monkeypatch.chdir(elsewhere)
-    assert find_scenarios_dir() is None
+    installed = find_scenarios_dir()  # last resort: the copy installed with the package
+    assert installed is not None and (installed / "highway" / "scenario.toml").is_file()
     experiment = tmp_path / "exp" / "run.toml"
     (tmp_path / "exp").mkdir()
     experiment.write_text("")
