@@ -65,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="local worker processes (default: cores)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT")
     p.add_argument("--timeout-per-run", type=float, dest="timeout", help="seconds per run")
-    p.add_argument("--retry-failed", action="store_true", help="redo failed/timeout runs")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="redo failed, timed-out and crashed runs")
     p.add_argument("--quiet", action="store_true")
     return parser
 
