@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from platoon.plant import Plant, Policy, Snapshot
+from platoon.plant import Event, Plant, Policy, Snapshot
 
 
 class IdealPlant(Plant):
@@ -36,6 +36,8 @@ class IdealPlant(Plant):
     integrator : ``"rk4"`` or ``"zoh"``
     lag_s : float
         Actuator time constant tau (0 = none).
+    ids : tuple of str, optional
+        Member names used in events (default ``platoon.<i>``).
     leader_state : callable, optional
         ``t -> (position_m, speed_mps)`` of a kinematically prescribed leader.  With ``rk4``
         the leader's state is reset to it at the end of every step, so kinks of its profile
@@ -52,6 +54,7 @@ class IdealPlant(Plant):
         integrator: str = "rk4",
         lag_s: float = 0.0,
         leader_state=None,
+        ids: tuple[str, ...] | None = None,
     ) -> None:
         super().__init__()
         self.n = len(position_m)
@@ -64,6 +67,8 @@ class IdealPlant(Plant):
         self._lengths = np.asarray(lengths_m, float)
         self._k = 0
         self._leader_state = leader_state
+        self._ids = ids or tuple(f"platoon.{i}" for i in range(self.n))
+        self._overlap = np.zeros(self.n, dtype=bool)
 
     def _snapshot(self, accel: np.ndarray) -> Snapshot:
         gap = np.empty(self.n)
@@ -119,7 +124,19 @@ class IdealPlant(Plant):
         if self._leader_state is not None and self.integrator == "rk4":
             x[0], v[0] = self._leader_state(self._k * h)
         self._x, self._v, self._a = x, v, a
-        return self._snapshot((v - v_old) / h)
+        snap = self._snapshot((v - v_old) / h)
+        self._record_overlaps(snap)
+        return snap
+
+    def _record_overlaps(self, snap: Snapshot) -> None:
+        """A ``collision`` event when a follower's gap first drops to zero or below; the
+        double integrator itself goes on (it is the mathematics, not a car)."""
+        overlap = np.zeros(self.n, dtype=bool)
+        overlap[1:] = snap.gap_m[1:] <= 0
+        for i in np.flatnonzero(overlap & ~self._overlap):
+            self.events.append(Event(snap.time_s, "collision", self._ids[i], self._ids[i - 1],
+                                     f"ideal plant: gap {snap.gap_m[i]:.3f} m (overlap)"))
+        self._overlap = overlap
 
 
 def _finite(u: np.ndarray) -> np.ndarray:

@@ -60,7 +60,7 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
         return IdealPlant(
             x0, v0, np.asarray(exp.platoon.length_m), exp.step_s,
             integrator=exp.ideal.integrator, lag_s=exp.actuation.lag_s,
-            leader_state=leader_state,
+            leader_state=leader_state, ids=tuple(exp.platoon.ids),
         )
     from platoon.sumo import SumoPlant
     from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for

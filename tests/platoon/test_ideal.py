@@ -53,3 +53,14 @@ def test_gap_is_bumper_to_bumper():
     gap = plant.start().gap_m
     assert np.isnan(gap[0])
     np.testing.assert_allclose(gap[1:], [16.0, 5.0])
+
+
+def test_overlap_is_recorded_once_per_episode():
+    plant = IdealPlant(np.array([10.0, 0.0]), np.array([0.0, 10.0]), np.array([5.0, 5.0]), 0.1,
+                       "zoh", ids=("lead", "car"))
+    plant.start()
+    for _ in range(20):  # closes 5 m at 10 m/s: overlaps after 0.5 s and stays overlapping
+        plant.advance(lambda t, x, v: np.zeros(2))
+    kinds = [(e.kind, e.vehicle, e.other) for e in plant.events]
+    assert kinds == [("collision", "car", "lead")]
+    assert abs(plant.events[0].time_s - 0.5) < 1e-9
