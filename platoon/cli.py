@@ -104,11 +104,13 @@ def _cmd_run(args) -> int:
 
 
 def _summary(res) -> None:
-    m = res.metrics
+    from platoon.analysis import summary_row
+
+    row = summary_row(res.metrics)
     print(f"{res.path}: status {res.status}")
-    for key in ("growth_class", "head_to_tail_linf", "peak_error_m", "min_gap_m"):
-        if key in m:
-            print(f"  {key}: {m[key]}")
+    for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
+        if row.get(key) is not None:
+            print(f"  {key}: {row[key]}")
     if (res.path / "report.html").exists():
         print(f"  report: {res.path / 'report.html'}")
 

@@ -1,0 +1,604 @@
+r"""Run loading and run metrics: string stability, safety, comfort, energy.
+
+Analysis reads only the files of a run directory (``config.toml``, ``trajectories.parquet``,
+``events.csv``, ``metrics.json``) with pandas / pyarrow, never simulator objects.
+
+String stability
+----------------
+Let :math:`e_i(t) = x_{i-1} - x_i - \ell_{i-1} - d_i` be the spacing error of follower
+:math:`i = 1, \dots, N-1` (vehicle 0 is the leader).  Following Ploeg, van de Wouw and Nijmeijer,
+"Lp string stability of cascaded systems: application to vehicle platooning", IEEE TCST 22(2),
+2014, the platoon is *strictly* :math:`\mathcal{L}_p` string stable when
+
+.. math::  \|e_i\|_{\mathcal{L}_p} \le \|e_{i-1}\|_{\mathcal{L}_p}, \qquad i = 2, \dots, N-1,
+
+for :math:`p = 2` (energy, :math:`\|e\|_2 = (\int e^2\,dt)^{1/2}`) and :math:`p = \infty`
+(peak, :math:`\|e\|_\infty = \sup_t |e(t)|`).  For LTI systems strict :math:`\mathcal{L}_2` string
+stability is :math:`\sup_\omega |\Gamma_i(j\omega)| \le 1` with
+:math:`\Gamma_i = E_i / E_{i-1}` (see :mod:`platoon.frequency`).  :func:`run_metrics` measures the
+norms on the logged record (after an optional start-up ``discard_s``) and judges every pairwise
+ratio against :math:`1 + \text{tol}` (default ``tol = 1e-3``, relative).
+
+Strictness is not the whole story, so the *growth class* of the peak error along the index is
+reported too.  Two facts of the paper's case studies (Hansson & Tegling, Sec. V) that this tool
+must show whichever protocol they favour:
+
+* the compositional / serial LTI law :math:`u = -L_2(v + L_1 x) - L_1 v` with
+  :math:`L_1 = L_2 = L_{\mathrm{path}}` on a directed path is **not** strictly string stable:
+  :math:`E_i = i s^2 (s+1)^{-(i+1)} X_0`, so the pairwise ratio is :math:`\approx i/(i-1)` (that
+  is :math:`(k+1)/k` from vehicle :math:`k` to :math:`k+1`) at low frequency and a leader's slow
+  motion accumulates *linearly* (class ``polynomial``, exponent about 1; a speed step gives
+  peaks growing like :math:`\sqrt{i}`);
+* the conventional law :math:`u = -L v - L x` with unit gains has
+  :math:`\Gamma = (s+1)/(s^2+s+1)`, :math:`\sup_\omega |\Gamma| \approx 1.468`: errors grow
+  *geometrically* (class ``geometric``).
+
+Growth classification rule (:func:`classify_growth`)
+-----------------------------------------------------
+With peaks :math:`p_i = \|e_i\|_\infty`, :math:`i = 1..M` (:math:`M = N-1` followers):
+
+1. all :math:`p_i \le` ``floor_m`` (no measurable error): ``bounded``;
+2. :math:`M = 1`: ``indeterminate``; :math:`M = 2`: ``bounded`` if
+   :math:`p_2 \le (1+\text{tol})\,p_1`, else ``indeterminate``;
+3. robust Theil-Sen slopes of :math:`\log p_i` against :math:`\log i` (power law, exponent
+   :math:`b`) and against :math:`i` (exponential, :math:`\log r`), each with the median
+   intercept; the last half of the string (at least 3 vehicles) is fitted on its own too;
+4. ``bounded`` if :math:`b \le 0.1` over the whole string or over its last half (growth has
+   stopped or never started: slower than :math:`i^{0.1}`);
+5. otherwise ``geometric`` (ratio :math:`r` per vehicle) when the exponential line leaves the
+   smaller sum of squared log residuals, else ``polynomial`` (exponent :math:`b`).
+
+The threshold of step 4 is a detection limit: slow growth over a short platoon reads as
+``bounded`` (a geometric ratio below about 1.04 per vehicle over five followers, 1.03 over
+four); the head-to-tail ratio and the strict verdicts still show it.
+
+A power law is straight on log-log axes and concave on semilog axes; a geometric sequence is
+the reverse, so the residual comparison separates them even over a handful of vehicles, and the
+Theil-Sen lines keep one atypical vehicle (often vehicle 1, driven by the leader directly) from
+deciding the class.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import scipy.integrate
+import scipy.stats
+
+from platoon.errors import InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: Columns every ``trajectories.parquet`` must have (SPEC data contract).
+REQUIRED_COLUMNS = (
+    "time_s",
+    "vehicle",
+    "position_m",
+    "speed_mps",
+    "accel_mps2",
+    "command_mps2",
+    "gap_m",
+    "spacing_error_m",
+)
+#: Columns of ``events.csv``.
+EVENT_COLUMNS = ("time_s", "kind", "vehicle", "other", "detail")
+#: Files a run directory must hold.
+RUN_FILES = ("config.toml", "trajectories.parquet")
+
+#: Default relative tolerance of the strict string-stability verdicts.
+DEFAULT_TOL = 1e-3
+#: Errors (peak, in m; RMS-equivalent for L2) below this are "no measurable error".
+DEFAULT_FLOOR_M = 1e-6
+#: Power-law exponent at or below which the peak error counts as not growing.
+BOUNDED_EXPONENT = 0.1
+
+GROWTH_RULE = (
+    "peaks p_i=max|e_i|, i=1..M; all p_i<=floor: bounded; M=1: indeterminate; M=2: bounded if "
+    "p_2<=(1+tol)p_1 else indeterminate; Theil-Sen slopes of log p vs log i (exponent b) and "
+    f"vs i (log ratio); bounded if b<={BOUNDED_EXPONENT} over all vehicles or over the last "
+    "half; else geometric if the semilog line has the smaller squared log residuals, else "
+    "polynomial"
+)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run directory, loaded.
+
+    Attributes
+    ----------
+    path : Path
+    config : dict
+        Parsed ``config.toml``.
+    trajectories : DataFrame
+        ``trajectories.parquet``, sorted by ``vehicle`` then ``time_s``.
+    events : DataFrame
+        ``events.csv`` (columns :data:`EVENT_COLUMNS`; empty if the file is absent).
+    metrics : dict or None
+        ``metrics.json`` if present.
+    """
+
+    path: Path
+    config: dict
+    trajectories: pd.DataFrame
+    events: pd.DataFrame
+    metrics: dict | None
+
+    @property
+    def label(self) -> str:
+        """The experiment ``name`` from the config, else the directory name."""
+        return str(self.config.get("name") or self.path.name)
+
+
+def _read_trajectories(path: Path) -> pd.DataFrame:
+    try:
+        traj = pd.read_parquet(path)
+    except Exception as exc:
+        raise InputError(
+            f"cannot read Parquet ({type(exc).__name__}: {exc}); the file is truncated or "
+            "corrupt: rerun the experiment",
+            file=str(path),
+        ) from None
+    missing = [c for c in REQUIRED_COLUMNS if c not in traj.columns]
+    if missing:
+        raise InputError(
+            f"missing column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_COLUMNS)}",
+            file=str(path),
+        )
+    n = traj["vehicle"].nunique()
+    if n < 2:
+        raise InputError(
+            f"the run has {n} vehicle(s); string-stability analysis needs at least 2 "
+            "(a leader and a follower)",
+            file=str(path),
+            field="vehicle",
+        )
+    traj = traj.astype({"vehicle": "int64"})
+    return traj.sort_values(["vehicle", "time_s"], kind="stable").reset_index(drop=True)
+
+
+def _read_events(path: Path) -> pd.DataFrame:
+    if not path.exists():
+        return pd.DataFrame({c: pd.Series(dtype=object) for c in EVENT_COLUMNS})
+    try:
+        events = pd.read_csv(path, dtype={"vehicle": str, "other": str, "detail": str})
+    except pd.errors.EmptyDataError:
+        return pd.DataFrame({c: pd.Series(dtype=object) for c in EVENT_COLUMNS})
+    except Exception as exc:
+        raise InputError(f"cannot read CSV ({exc})", file=str(path)) from None
+    missing = [c for c in EVENT_COLUMNS if c not in events.columns]
+    if missing:
+        raise InputError(
+            f"missing column(s) {', '.join(missing)}; required: {', '.join(EVENT_COLUMNS)}",
+            file=str(path),
+        )
+    return events
+
+
+def load_run(run_dir: str | Path) -> Run:
+    """Load a run directory.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        Directory with ``config.toml`` and ``trajectories.parquet`` (``events.csv`` and
+        ``metrics.json`` optional).
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    InputError
+        Not a directory, a required file missing, unreadable TOML / Parquet / CSV / JSON,
+        missing trajectory columns, or fewer than two vehicles.
+    """
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise InputError("not a directory (expected a run directory)", file=str(path))
+    missing = [f for f in RUN_FILES if not (path / f).is_file()]
+    if missing:
+        raise InputError(
+            f"not a run directory: missing {', '.join(missing)} "
+            f"(a run holds {', '.join(RUN_FILES)}, events.csv, metrics.json)",
+            file=str(path),
+        )
+    try:
+        config = tomllib.loads((path / "config.toml").read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"invalid TOML ({exc})", file=str(path / "config.toml")) from None
+    trajectories = _read_trajectories(path / "trajectories.parquet")
+    events = _read_events(path / "events.csv")
+    metrics = None
+    if (path / "metrics.json").is_file():
+        try:
+            metrics = json.loads((path / "metrics.json").read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise InputError(f"invalid JSON ({exc})", file=str(path / "metrics.json")) from None
+    return Run(path, config, trajectories, events, metrics)
+
+
+def _finite(x: float | None) -> float | None:
+    """JSON-safe float: NaN / inf become None."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _theil_sen(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Robust line through (x, y): slope, median intercept, sum of squared residuals."""
+    slope = float(scipy.stats.theilslopes(y, x).slope)
+    intercept = float(np.median(y - slope * x))
+    return slope, intercept, float(np.sum((y - intercept - slope * x) ** 2))
+
+
+def classify_growth(
+    peaks: np.ndarray, *, tol: float = DEFAULT_TOL, floor_m: float = DEFAULT_FLOOR_M
+) -> dict[str, Any]:
+    """Growth class of the peak spacing error along the platoon.
+
+    Parameters
+    ----------
+    peaks : array_like
+        :math:`p_i = \\max_t |e_i(t)|` for followers ``i = 1..M`` in order.
+    tol : float
+        Relative tolerance (used for M < 3).
+    floor_m : float
+        Peaks below this are clipped to it (no measurable error).
+
+    Returns
+    -------
+    dict
+        ``class`` (``bounded`` / ``polynomial`` / ``geometric`` / ``indeterminate``),
+        ``exponent`` (log-log slope), ``ratio_per_vehicle`` (exp of the semilog slope),
+        ``rss_power``, ``rss_geometric``, ``exponent_tail``, ``rule``.  The rule is in the
+        module docstring.
+    """
+    p = np.asarray(peaks, dtype=float)
+    p = p[np.isfinite(p)]
+    out: dict[str, Any] = {
+        "class": "indeterminate",
+        "exponent": None,
+        "ratio_per_vehicle": None,
+        "exponent_tail": None,
+        "rss_power": None,
+        "rss_geometric": None,
+        "rule": GROWTH_RULE,
+    }
+    m = p.size
+    if m == 0:
+        return out
+    if np.all(p <= floor_m):
+        out["class"] = "bounded"
+        return out
+    if m < 3:
+        out["class"] = "bounded" if m == 2 and p[1] <= (1 + tol) * p[0] else "indeterminate"
+        if m == 2:
+            out["ratio_per_vehicle"] = _finite(max(p[1], floor_m) / max(p[0], floor_m))
+        return out
+    i = np.arange(1, m + 1, dtype=float)
+    y = np.log(np.maximum(p, floor_m))
+    b, _, rss_pow = _theil_sen(np.log(i), y)
+    c, _, rss_geo = _theil_sen(i, y)
+    tail = slice(max(0, m - max(3, (m + 1) // 2)), m)
+    b_tail = _theil_sen(np.log(i[tail]), y[tail])[0]
+    out.update(
+        exponent=_finite(b),
+        ratio_per_vehicle=_finite(math.exp(c)),
+        exponent_tail=_finite(b_tail),
+        rss_power=_finite(rss_pow),
+        rss_geometric=_finite(rss_geo),
+    )
+    if b <= BOUNDED_EXPONENT or b_tail <= BOUNDED_EXPONENT:
+        out["class"] = "bounded"
+    elif rss_geo < rss_pow:
+        out["class"] = "geometric"
+    else:
+        out["class"] = "polynomial"
+    return out
+
+
+def _error_norms(traj: pd.DataFrame, discard_s: float) -> pd.DataFrame:
+    """Per-follower peak, L2 and RMS of the spacing error."""
+    t0 = traj["time_s"].min() + discard_s
+    rows = []
+    for vehicle, g in traj[traj["vehicle"] >= 1].groupby("vehicle", sort=True):
+        g = g[(g["time_s"] >= t0 - 1e-12) & np.isfinite(g["spacing_error_m"])]
+        t = g["time_s"].to_numpy(dtype=float)
+        e = g["spacing_error_m"].to_numpy(dtype=float)
+        if t.size == 0:
+            rows.append((int(vehicle), np.nan, np.nan, np.nan, 0.0))
+            continue
+        span = float(t[-1] - t[0])
+        l2 = math.sqrt(scipy.integrate.trapezoid(e**2, t)) if t.size > 1 else 0.0
+        rms = l2 / math.sqrt(span) if span > 0 else float(np.abs(e).max())
+        rows.append((int(vehicle), float(np.abs(e).max()), l2, rms, span))
+    return pd.DataFrame(
+        rows, columns=["vehicle", "peak_abs_error_m", "l2_error", "rms_error_m", "span_s"]
+    )
+
+
+def _ratios(norms: np.ndarray, floor: float) -> list[float | None]:
+    """||e_i|| / ||e_{i-1}||; None when both are below ``floor`` (nothing to amplify)."""
+    out: list[float | None] = [None]
+    for k in range(1, norms.size):
+        num, den = norms[k], norms[k - 1]
+        if not (np.isfinite(num) and np.isfinite(den)) or (num <= floor and den <= floor):
+            out.append(None)
+        else:
+            out.append(float(num / max(den, floor)))
+    return out
+
+
+def _verdict(ratios: list[float | None], tol: float) -> bool | None:
+    pairs = ratios[1:]
+    if not pairs:
+        return None
+    return all(r is None or r <= 1 + tol for r in pairs)
+
+
+def _get(config: dict, *keys: str, default: Any = None) -> Any:
+    node: Any = config
+    for k in keys:
+        if not isinstance(node, dict) or k not in node:
+            return default
+        node = node[k]
+    return node
+
+
+def _safety(traj: pd.DataFrame, events: pd.DataFrame | None) -> dict[str, Any]:
+    fol = traj[traj["vehicle"] >= 1]
+    gaps = fol["gap_m"].to_numpy(dtype=float)
+    out: dict[str, Any] = {"min_gap_m": None, "min_gap_vehicle": None, "min_gap_time_s": None}
+    if np.isfinite(gaps).any():
+        k = int(np.nanargmin(gaps))
+        out.update(
+            min_gap_m=float(gaps[k]),
+            min_gap_vehicle=int(fol["vehicle"].iloc[k]),
+            min_gap_time_s=float(fol["time_s"].iloc[k]),
+        )
+    speed = traj.pivot_table(index="time_s", columns="vehicle", values="speed_mps", dropna=False)
+    gap = traj.pivot_table(index="time_s", columns="vehicle", values="gap_m", dropna=False)
+    closing = (speed - speed.shift(1, axis=1)).iloc[:, 1:]
+    g = gap.iloc[:, 1:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ttc = np.where(
+            (closing.to_numpy() > 0) & (g.to_numpy() > 0), g.to_numpy() / closing.to_numpy(), np.nan
+        )
+    out.update(min_ttc_s=None, min_ttc_vehicle=None, min_ttc_time_s=None)
+    if np.isfinite(ttc).any():
+        r, c = np.unravel_index(np.nanargmin(ttc), ttc.shape)
+        out.update(
+            min_ttc_s=float(ttc[r, c]),
+            min_ttc_vehicle=int(g.columns[c]),
+            min_ttc_time_s=float(g.index[r]),
+        )
+    overlap = fol[fol["gap_m"] <= 0]
+    out["overlap_steps"] = int(len(overlap))
+    out["first_overlap_time_s"] = float(overlap["time_s"].min()) if len(overlap) else None
+    kinds = events["kind"].astype(str) if events is not None and len(events) else pd.Series([])
+    out["collisions"] = int((kinds == "collision").sum())
+    out["teleports"] = int((kinds == "teleport").sum())
+    out["events_by_kind"] = {str(k): int(v) for k, v in kinds.value_counts().sort_index().items()}
+    return out
+
+
+def _comfort(traj: pd.DataFrame) -> dict[str, Any]:
+    fol = traj[traj["vehicle"] >= 1]
+    cmd = fol["command_mps2"].to_numpy(dtype=float)
+    out: dict[str, Any] = {
+        "max_abs_command_mps2": _finite(np.nanmax(np.abs(cmd))) if np.isfinite(cmd).any() else None,
+        "saturated_time_share": None,
+        "rms_jerk_mps3": None,
+    }
+    if "saturated" in fol.columns:
+        per_t = fol.groupby("time_s")["saturated"].apply(lambda s: bool(s.fillna(False).any()))
+        out["saturated_time_share"] = float(per_t.mean()) if len(per_t) else None
+    jerks = []
+    for _, g in fol.groupby("vehicle"):
+        t = g["time_s"].to_numpy(dtype=float)
+        a = g["accel_mps2"].to_numpy(dtype=float)
+        if t.size > 1:
+            j = np.diff(a) / np.diff(t)
+            jerks.append(j[np.isfinite(j)])
+    if jerks and sum(j.size for j in jerks):
+        out["rms_jerk_mps3"] = float(np.sqrt(np.mean(np.concatenate(jerks) ** 2)))
+    return out
+
+
+def _energy(traj: pd.DataFrame) -> dict[str, Any]:
+    out: dict[str, Any] = {"fuel_total_mg": None, "co2_total_mg": None}
+    for col, key in (("fuel_mg_per_s", "fuel_total_mg"), ("co2_mg_per_s", "co2_total_mg")):
+        if col not in traj.columns:
+            continue
+        total = 0.0
+        for _, g in traj.groupby("vehicle"):
+            g = g[np.isfinite(g[col])]
+            if len(g) > 1:
+                total += float(scipy.integrate.trapezoid(g[col], g["time_s"]))
+        out[key] = total
+    return out
+
+
+def run_metrics(
+    trajectories: pd.DataFrame,
+    config: dict,
+    events: pd.DataFrame | None = None,
+    *,
+    tol: float = DEFAULT_TOL,
+    floor_m: float = DEFAULT_FLOOR_M,
+    discard_s: float = 0.0,
+) -> dict[str, Any]:
+    r"""String-stability, safety, comfort and energy figures of one run (``metrics.json``).
+
+    Per follower :math:`i \ge 1`: :math:`\|e_i\|_\infty = \max_t |e_i|`,
+    :math:`\|e_i\|_2 = (\int e_i^2\,dt)^{1/2}` (trapezoid rule; unit m s^1/2) and
+    :math:`\mathrm{RMS} = \|e_i\|_2 / \sqrt{T}`; pairwise ratios
+    :math:`\|e_i\|/\|e_{i-1}\|` (:math:`i \ge 2`), head-to-tail :math:`\|e_{N-1}\|/\|e_1\|`,
+    strict verdicts (every pairwise ratio :math:`\le 1 + \text{tol}`; pairs whose norms are
+    both below the floor count as satisfied) and the growth class (:func:`classify_growth`).
+
+    Parameters
+    ----------
+    trajectories : DataFrame
+        Long-format trajectories (SPEC data contract).
+    config : dict
+        The resolved configuration (``name``, ``plant``, ``[controller]``... are echoed).
+    events : DataFrame, optional
+        ``events.csv`` rows; collisions are counted from them.
+    tol : float
+        Relative tolerance of the strict verdicts.
+    floor_m : float
+        Error level (peak, m; and ``floor_m * sqrt(T)`` for L2) below which nothing is
+        measurable.
+    discard_s : float
+        Start-up time excluded from the error norms.
+
+    Returns
+    -------
+    dict
+        JSON-serialisable (no NaN: missing values are ``None``).  Sections:
+
+        * ``string_stability`` - the figures above, ``per_vehicle`` rows, ``growth``;
+        * ``safety`` - ``min_gap_m`` (and where / when), ``min_ttc_s`` = min over followers and
+          samples with closing speed :math:`v_i - v_{i-1} > 0` and gap > 0 of
+          gap / closing speed, ``overlap_steps`` (follower samples with gap <= 0, which an
+          ideal plant does not report as collisions), ``collisions`` / ``teleports`` /
+          ``events_by_kind`` from ``events``;
+        * ``comfort`` - ``max_abs_command_mps2`` (followers), ``saturated_time_share`` (share
+          of logged instants at which any follower's command was clipped),
+          ``rms_jerk_mps3`` (finite differences of ``accel_mps2``);
+        * ``energy`` - ``fuel_total_mg`` / ``co2_total_mg`` (trapezoid integral over time,
+          summed over vehicles) when those columns exist, else ``None``;
+        * ``status`` - passed through from ``config["status"]`` (or ``[run] status``).
+    """
+    missing = [c for c in REQUIRED_COLUMNS if c not in trajectories.columns]
+    if missing:
+        raise InputError(f"trajectories miss column(s) {', '.join(missing)}")
+    traj = trajectories.sort_values(["vehicle", "time_s"], kind="stable")
+    n = int(traj["vehicle"].nunique())
+    if n < 2:
+        raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
+    norms = _error_norms(traj, discard_s)
+    span = float(norms["span_s"].max()) if len(norms) else 0.0
+    floor_l2 = floor_m * math.sqrt(max(span, 1e-12))
+    ratio_l2 = _ratios(norms["l2_error"].to_numpy(), floor_l2)
+    ratio_linf = _ratios(norms["peak_abs_error_m"].to_numpy(), floor_m)
+    per_vehicle = [
+        {
+            "vehicle": int(row.vehicle),
+            "peak_abs_error_m": _finite(row.peak_abs_error_m),
+            "l2_error_m_sqrt_s": _finite(row.l2_error),
+            "rms_error_m": _finite(row.rms_error_m),
+            "ratio_l2": ratio_l2[k],
+            "ratio_linf": ratio_linf[k],
+        }
+        for k, row in enumerate(norms.itertuples(index=False))
+    ]
+
+    def head_tail(col: str, floor: float) -> float | None:
+        v = norms[col].to_numpy(dtype=float)
+        if v.size < 2 or not np.isfinite(v[[0, -1]]).all():
+            return None
+        if v[0] <= floor and v[-1] <= floor:
+            return None
+        return float(v[-1] / max(v[0], floor))
+
+    def max_ratio(r: list[float | None]) -> float | None:
+        vals = [x for x in r[1:] if x is not None]
+        return max(vals) if vals else None
+
+    peaks = norms["peak_abs_error_m"].to_numpy(dtype=float)
+    growth = classify_growth(peaks, tol=tol, floor_m=floor_m)
+    m = peaks.size
+    growth["peak_growth_per_vehicle"] = (
+        _finite((max(peaks[-1], floor_m) / max(peaks[0], floor_m)) ** (1 / (m - 1)))
+        if m >= 2 and np.isfinite(peaks[[0, -1]]).all()
+        else None
+    )
+    status = config.get("status", _get(config, "run", "status"))
+    times = traj["time_s"].to_numpy(dtype=float)
+    return {
+        "schema": 1,
+        "name": config.get("name"),
+        "plant": config.get("plant"),
+        "protocol": _get(config, "controller", "protocol"),
+        "topology": _get(config, "controller", "topology"),
+        "leader_profile": _get(config, "leader", "profile"),
+        "n_vehicles": n,
+        "duration_s": float(times.max() - times.min()),
+        "status": status,
+        "string_stability": {
+            "definition": (
+                "strict Lp string stability (Ploeg et al. 2014): ||e_i||_p <= ||e_{i-1}||_p "
+                "for i=2..N-1, p in {2, inf}; judged as ratio <= 1 + tolerance_rel"
+            ),
+            "tolerance_rel": tol,
+            "error_floor_m": floor_m,
+            "discard_s": discard_s,
+            "per_vehicle": per_vehicle,
+            "head_to_tail_ratio_l2": _finite(head_tail("l2_error", floor_l2)),
+            "head_to_tail_ratio_linf": _finite(head_tail("peak_abs_error_m", floor_m)),
+            "max_pairwise_ratio_l2": max_ratio(ratio_l2),
+            "max_pairwise_ratio_linf": max_ratio(ratio_linf),
+            "strict_l2": _verdict(ratio_l2, tol),
+            "strict_linf": _verdict(ratio_linf, tol),
+            "max_peak_abs_error_m": _finite(np.nanmax(peaks)) if np.isfinite(peaks).any() else None,
+            "growth": growth,
+        },
+        "safety": _safety(traj, events),
+        "comfort": _comfort(traj),
+        "energy": _energy(traj),
+    }
+
+
+def per_vehicle_table(metrics: dict[str, Any]) -> pd.DataFrame:
+    """Tidy per-vehicle table (one row per follower) from a :func:`run_metrics` dict."""
+    rows = metrics["string_stability"]["per_vehicle"]
+    df = pd.DataFrame(rows)
+    df.insert(0, "run", metrics.get("name"))
+    return df
+
+
+def summary_row(metrics: dict[str, Any]) -> dict[str, Any]:
+    """One flat row of headline figures (the comparison table's columns)."""
+    ss = metrics["string_stability"]
+    g = ss["growth"]
+    growth = g["class"]
+    if growth == "polynomial" and g.get("exponent") is not None:
+        growth = f"polynomial (exponent {g['exponent']:.2f})"
+    elif growth == "geometric" and g.get("ratio_per_vehicle") is not None:
+        growth = f"geometric (x{g['ratio_per_vehicle']:.3f} per vehicle)"
+    return {
+        "protocol": metrics.get("protocol"),
+        "topology": metrics.get("topology"),
+        "status": metrics.get("status"),
+        "head_to_tail_l2": ss["head_to_tail_ratio_l2"],
+        "head_to_tail_linf": ss["head_to_tail_ratio_linf"],
+        "growth": growth,
+        "growth_class": g["class"],
+        "max_peak_error_m": ss["max_peak_abs_error_m"],
+        "strict_l2": ss["strict_l2"],
+        "strict_linf": ss["strict_linf"],
+        "min_gap_m": metrics["safety"]["min_gap_m"],
+        "min_ttc_s": metrics["safety"]["min_ttc_s"],
+        "collisions": metrics["safety"]["collisions"],
+        "overlap_steps": metrics["safety"].get("overlap_steps"),
+        "max_abs_command_mps2": metrics["comfort"]["max_abs_command_mps2"],
+        "saturated_time_share": metrics["comfort"]["saturated_time_share"],
+        "rms_jerk_mps3": metrics["comfort"]["rms_jerk_mps3"],
+        "fuel_total_mg": metrics["energy"]["fuel_total_mg"],
+        "co2_total_mg": metrics["energy"]["co2_total_mg"],
+    }

@@ -1,0 +1,509 @@
+r"""Frequency-domain string stability: empirical and analytic :math:`|\Gamma_i(j\omega)|`.
+
+Spacing errors :math:`e_i = x_{i-1} - x_i - \ell_{i-1} - d_i` (vehicle 0 is the leader) propagate
+down the platoon through the error transfer functions
+
+.. math::  \Gamma_i(s) = \frac{E_i(s)}{E_{i-1}(s)}, \qquad i = 2, \dots, N-1,
+
+and speeds through :math:`V_i(s) / V_{i-1}(s)`, :math:`i = 1, \dots, N-1`.  A platoon is strictly
+:math:`\mathcal{L}_2` string stable when :math:`\sup_\omega |\Gamma_i(j\omega)| \le 1` for every
+:math:`i` (Ploeg, van de Wouw and Nijmeijer 2014).
+
+* :func:`empirical_gamma` estimates :math:`|\Gamma_i|` from logged trajectories with the H1
+  estimator :math:`\hat\Gamma_i = \hat S_{e_{i-1} e_i} / \hat S_{e_{i-1} e_{i-1}}` (Welch
+  cross- and auto-spectra, ``scipy.signal.csd`` / ``welch`` / ``coherence``).
+* :func:`analytic_gamma` evaluates the exact transfer of a linear time-invariant protocol
+  :math:`u = -A v - B x` on a graph, by solving the follower closed loop at :math:`s = j\omega`
+
+  .. math::  (s^2 I + s A_{ff} + B_{ff}) X_f(s) = -(s A_{f0} + B_{f0}) X_0(s),
+
+  where the subscripts :math:`f` / :math:`0` select follower / leader rows and columns.  The
+  protocols of the paper (Hansson & Tegling, Sec. V, eqs. (2ndcontroller)-(2ndserial)) give
+
+  ============== ======================== ==================
+  protocol        :math:`A` (on speeds)    :math:`B` (on positions)
+  ============== ======================== ==================
+  compositional   :math:`L_1 + L_2`        :math:`L_2 L_1`
+  naive           :math:`L_1 + L_2`        :math:`L_2 L_1`
+  conventional    :math:`L_2`              :math:`L_1`
+  ============== ======================== ==================
+
+  (for the conventional law, ``L1`` is the position operator and ``L2`` the velocity operator,
+  :math:`u = -L_2 v - L_1 x`).  With linear operators compositional and naive serial coincide.
+
+Two closed forms this module is tested against: conventional predecessor following with unit
+gains has :math:`\Gamma(s) = (s+1)/(s^2+s+1)`, :math:`\sup_\omega|\Gamma| \approx 1.468` at
+:math:`\omega \approx 0.855` rad/s (geometric amplification); compositional predecessor following
+with :math:`L_1 = L_2 = L_{\mathrm{path}}` has :math:`E_i = i\, s^2 (s+1)^{-(i+1)} X_0`, so
+:math:`\Gamma_i = \frac{i}{i-1}\frac{1}{s+1} \to i/(i-1)` at low frequency (linear growth).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+import scipy.signal
+import scipy.sparse
+
+from platoon.errors import InputError
+
+#: Topologies :func:`analytic_gamma` can build (``"absolute"``: every follower to the leader,
+#: i.e. undelayed absolute / GPS feedback relative to the leader's state).
+TOPOLOGIES = ("predecessor", "bidirectional", "leader-predecessor", "lookahead", "absolute")
+
+#: Protocols that are linear time invariant when both operators are linear.
+LTI_PROTOCOLS = ("compositional", "conventional", "naive")
+
+#: Default share of the record discarded as start-up transient by :func:`empirical_gamma`.
+DEFAULT_DISCARD_FRACTION = 0.1
+
+
+def _local_laplacian(
+    topology: str, n: int, lookahead: int = 2, leader_weight: float = 1.0
+) -> np.ndarray:
+    """Dense ``(n, n)`` Laplacian, row 0 (leader) zero; same conventions as ``controllers``."""
+    rows: list[int] = []
+    cols: list[int] = []
+    weights: list[float] = []
+    for i in range(1, n):
+        if topology == "predecessor":
+            nbrs = [(i - 1, 1.0)]
+        elif topology == "bidirectional":
+            nbrs = [(i - 1, 1.0)] + ([(i + 1, 1.0)] if i + 1 < n else [])
+        elif topology == "leader-predecessor":
+            # vehicle 1's predecessor is the leader: its single edge carries both weights
+            nbrs = [(i - 1, 1.0), (0, leader_weight)]
+        elif topology == "lookahead":
+            nbrs = [(j, 1.0) for j in range(i - lookahead, i) if j >= 0]
+        elif topology == "absolute":
+            nbrs = [(0, 1.0)]
+        else:
+            raise InputError(
+                f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}",
+                field="topology",
+            )
+        for j, w in nbrs:
+            rows.append(i)
+            cols.append(j)
+            weights.append(w)
+    adj = scipy.sparse.csr_matrix((weights, (rows, cols)), shape=(n, n))  # duplicates summed
+    deg = scipy.sparse.diags(np.asarray(adj.sum(axis=1)).ravel())
+    return (deg - adj).toarray()
+
+
+def _controllers_laplacian(
+    topology: str, n: int, lookahead: int, leader_weight: float
+) -> np.ndarray | None:
+    """The ``controllers`` package's Laplacian, when that package provides it with shape (n, n)."""
+    try:
+        import controllers
+
+        builders: dict[str, Callable[[], object]] = {
+            "predecessor": lambda: controllers.predecessor_following(n),
+            "bidirectional": lambda: controllers.bidirectional_path(n),
+            "leader-predecessor": lambda: controllers.leader_predecessor(
+                n, leader_weight=leader_weight
+            ),
+            "lookahead": lambda: controllers.lookahead(n, lookahead),
+        }
+        if topology not in builders:
+            return None
+        lap = builders[topology]().laplacian  # type: ignore[attr-defined]
+        dense = lap.toarray() if scipy.sparse.issparse(lap) else np.asarray(lap, dtype=float)
+    except Exception:
+        return None
+    if dense.shape != (n, n) or np.any(dense[0] != 0):
+        return None
+    return dense
+
+
+def laplacian(
+    topology: str,
+    n: int,
+    *,
+    lookahead: int = 2,
+    leader_weight: float = 1.0,
+    edges: list | None = None,
+) -> np.ndarray:
+    r"""Graph Laplacian of an ``n``-vehicle platoon (vehicle 0 = leader, zero row).
+
+    :math:`L_{ii} = \sum_j a_{ij}`, :math:`L_{ij} = -a_{ij}`, with :math:`a_{ij} = 1` when
+    vehicle ``i`` measures vehicle ``j``: ``predecessor`` (j = i-1), ``bidirectional``
+    (i-1 and i+1), ``leader-predecessor`` (i-1 and 0 with ``leader_weight``; vehicle 1's single
+    edge carries ``1 + leader_weight``), ``lookahead`` (i-1, ..., i-lookahead), ``absolute``
+    (0 only), ``custom`` (``edges = [[i, j, weight], ...]``, i listens to j).  The
+    ``controllers`` package's graph is used when it is importable.
+
+    Parameters
+    ----------
+    topology : str
+        One of :data:`TOPOLOGIES`.
+    n : int
+        Platoon size including the leader.
+    lookahead : int
+        Number of vehicles ahead for ``lookahead``.
+    leader_weight : float
+        Weight of the leader edge for ``leader-predecessor``.
+    edges : list of (i, j, weight), optional
+        For ``custom``.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+    """
+    if n < 2:
+        raise InputError(f"a platoon needs at least 2 vehicles, got n={n}", field="n")
+    if topology == "custom":
+        if not edges:
+            raise InputError("topology 'custom' needs edges [[i, j, weight], ...]", field="edges")
+        lap = np.zeros((n, n))
+        for i, j, w in edges:
+            lap[int(i), int(j)] -= float(w)
+            lap[int(i), int(i)] += float(w)
+        return lap
+    if topology not in TOPOLOGIES:
+        raise InputError(
+            f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}", field="topology"
+        )
+    from_package = _controllers_laplacian(topology, n, lookahead, leader_weight)
+    if from_package is not None:
+        return from_package
+    return _local_laplacian(topology, n, lookahead, leader_weight)
+
+
+def protocol_matrices(
+    protocol: str, l1: np.ndarray, l2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Speed and position feedback matrices :math:`(A, B)` of :math:`u = -A v - B x`.
+
+    Compositional and naive serial: :math:`A = L_1 + L_2`, :math:`B = L_2 L_1`; conventional:
+    :math:`A = L_2` (velocity operator), :math:`B = L_1` (position operator).
+    """
+    if protocol in ("compositional", "naive"):
+        return l1 + l2, l2 @ l1
+    if protocol == "conventional":
+        return l2, l1
+    raise InputError(
+        f"protocol {protocol!r} has no LTI form; allowed: {', '.join(LTI_PROTOCOLS)}",
+        field="protocol",
+    )
+
+
+def closed_loop_response(a: np.ndarray, b: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    r"""Position transfers :math:`X_i(j\omega)/X_0(j\omega)` of :math:`\ddot x = -A\dot x - Bx`.
+
+    Solves :math:`(s^2 I + s A_{ff} + B_{ff}) X_f = -(s A_{f0} + B_{f0})` for every
+    :math:`s = j\omega` (batched ``numpy.linalg.solve``).
+
+    Returns
+    -------
+    ndarray, complex, shape (n, len(omega))
+        Row 0 is 1 (the leader itself).
+    """
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    n = a.shape[0]
+    s = 1j * omega[:, None, None]
+    eye = np.eye(n - 1)
+    m = s**2 * eye + s * a[1:, 1:] + b[1:, 1:]
+    rhs = -(s[:, :, 0] * a[1:, 0] + b[1:, 0])
+    xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0]
+    return np.vstack([np.ones((1, omega.size), dtype=complex), xf.T])
+
+
+def analytic_gamma(
+    protocol: str,
+    n: int,
+    omega: np.ndarray,
+    topology: str = "predecessor",
+    L1_gain: float = 1.0,
+    L2_gain: float = 1.0,
+    *,
+    signal: str = "spacing_error_m",
+    L1_topology: str | None = None,
+    L2_topology: str | None = None,
+    lookahead: int = 2,
+    leader_weight: float = 1.0,
+    edges: list | None = None,
+    laplacians: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    r"""Exact string transfer functions of an LTI protocol, at :math:`s = j\omega`.
+
+    The closed loop :math:`\ddot x = -A\dot x - Bx` (see :func:`protocol_matrices`) with
+    :math:`L_k = g_k \mathcal{L}(\text{topology}_k)` is solved for :math:`X_i/X_0`
+    (:func:`closed_loop_response`); then :math:`E_i = X_{i-1} - X_i` and
+
+    .. math::  \Gamma_i = E_i / E_{i-1} \;(\text{spacing}), \qquad
+               \Gamma_i = V_i / V_{i-1} = X_i / X_{i-1} \;(\text{speed}).
+
+    Parameters
+    ----------
+    protocol : {"compositional", "conventional", "naive"}
+    n : int
+        Platoon size including the leader (``[platoon] size``).
+    omega : array_like
+        Angular frequencies in rad/s (> 0).
+    topology : str
+        Graph of both operators (one of :data:`TOPOLOGIES`), unless overridden by
+        ``L1_topology`` / ``L2_topology``.
+    L1_gain, L2_gain : float
+        Scalar gains :math:`g_1, g_2` of the two operators.
+    signal : {"spacing_error_m", "speed_mps"}
+    lookahead, leader_weight, edges
+        Topology parameters, see :func:`laplacian`.
+    laplacians : (ndarray, ndarray), optional
+        Explicit ``(n, n)`` Laplacians for :math:`L_1, L_2` (``topology="custom"``); gains
+        still multiply them.
+
+    Returns
+    -------
+    ndarray, complex, shape (n - 1, len(omega))
+        Row ``k`` belongs to vehicle ``k + 1``.  For ``signal="spacing_error_m"`` row 0 is NaN
+        (vehicle 1 has no error ahead of it; :math:`E_1/X_0 = 1 - X_1/X_0`).
+    """
+    if laplacians is not None:
+        lap1, lap2 = (np.asarray(m, dtype=float) for m in laplacians)
+        if lap1.shape != (n, n) or lap2.shape != (n, n):
+            raise InputError(f"laplacians must both have shape ({n}, {n})", field="laplacians")
+    else:
+        kw = {"lookahead": lookahead, "leader_weight": leader_weight, "edges": edges}
+        lap1 = laplacian(L1_topology or topology, n, **kw)
+        lap2 = laplacian(L2_topology or topology, n, **kw)
+    a, b = protocol_matrices(protocol, L1_gain * lap1, L2_gain * lap2)
+    x = closed_loop_response(a, b, omega)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if signal == "speed_mps":
+            return x[1:] / x[:-1]
+        if signal == "spacing_error_m":
+            e = x[:-1] - x[1:]  # E_1 .. E_{n-1}
+            out = np.full_like(e, np.nan)
+            out[1:] = e[1:] / e[:-1]
+            return out
+    raise InputError(
+        f"signal {signal!r} not supported; allowed: spacing_error_m, speed_mps", field="signal"
+    )
+
+
+class SupGamma(NamedTuple):
+    """Peak of :math:`|\\Gamma_i(j\\omega)|` over frequency and vehicles."""
+
+    value: float
+    omega_rad_s: float
+    vehicle: int
+
+
+def sup_gamma(
+    protocol: str,
+    n: int,
+    omega: np.ndarray | None = None,
+    **kwargs: object,
+) -> SupGamma:
+    r""":math:`\sup_{\omega, i} |\Gamma_i(j\omega)|` of :func:`analytic_gamma`.
+
+    Evaluated on ``omega`` (default ``logspace(-3, 2, 4000)`` rad/s), then refined by a bounded
+    scalar search between the neighbours of the grid maximum.  ``kwargs`` go to
+    :func:`analytic_gamma`.
+    """
+    import scipy.optimize
+
+    grid = np.logspace(-3, 2, 4000) if omega is None else np.asarray(omega, dtype=float)
+    mag = np.abs(analytic_gamma(protocol, n, grid, **kwargs))  # type: ignore[arg-type]
+    mag = np.where(np.isfinite(mag), mag, -np.inf)
+    row, col = np.unravel_index(np.argmax(mag), mag.shape)
+    lo, hi = grid[max(col - 1, 0)], grid[min(col + 1, grid.size - 1)]
+    best_w, best = float(grid[col]), float(mag[row, col])
+    if hi > lo:
+
+        def neg(w: float) -> float:
+            return -float(np.abs(analytic_gamma(protocol, n, np.array([w]), **kwargs)[row, 0]))  # type: ignore[arg-type]
+
+        res = scipy.optimize.minimize_scalar(neg, bounds=(lo, hi), method="bounded")
+        if -res.fun > best:
+            best_w, best = float(res.x), float(-res.fun)
+    return SupGamma(best, best_w, int(row) + 1)
+
+
+def _wide(trajectories: pd.DataFrame, signal: str) -> pd.DataFrame:
+    if signal not in trajectories.columns:
+        raise InputError(f"trajectories have no column {signal!r}", field="signal")
+    return trajectories.pivot_table(index="time_s", columns="vehicle", values=signal, dropna=False)
+
+
+def _longest_finite_run(mask: np.ndarray) -> slice:
+    best = (0, 0)
+    start = None
+    for k, ok in enumerate(np.append(mask, False)):
+        if ok and start is None:
+            start = k
+        elif not ok and start is not None:
+            if k - start > best[1] - best[0]:
+                best = (start, k)
+            start = None
+    return slice(*best)
+
+
+def trusted(
+    emp: pd.DataFrame, coherence_min: float = 0.9, relative_power_min: float = 1e-4
+) -> pd.Series:
+    """Boolean mask of trustworthy :func:`empirical_gamma` bins.
+
+    A bin is trusted when its coherence is at least ``coherence_min`` and its input PSD is at
+    least ``relative_power_min`` times the vehicle's maximum input PSD.  The second test is
+    needed for noise-free records: around a single excited tone, Hann-window leakage makes
+    neighbouring bins perfectly coherent while they only repeat the tone's gain; its side lobes
+    fall below -40 dB (the default) about three bins away.  With broadband excitation through an
+    amplifying string the input spectrum of the last vehicles may legitimately span more than
+    four decades: lower ``relative_power_min`` there, or rely on coherence alone.
+    """
+    peak = emp.groupby("vehicle")["input_psd"].transform("max")
+    return (emp["coherence"] >= coherence_min) & (emp["input_psd"] >= relative_power_min * peak)
+
+
+def empirical_gamma(
+    trajectories: pd.DataFrame,
+    signal: str = "spacing_error_m",
+    nperseg: int | None = None,
+    discard_s: float | None = None,
+) -> pd.DataFrame:
+    r"""H1 estimate of :math:`|\Gamma_i(j\omega)|` from logged trajectories.
+
+    .. math::  \hat\Gamma_i(f) = \frac{\hat S_{y_{i-1} y_i}(f)}{\hat S_{y_{i-1} y_{i-1}}(f)},
+               \qquad
+               \hat C_i(f) = \frac{|\hat S_{y_{i-1} y_i}|^2}{\hat S_{y_{i-1}y_{i-1}}
+               \hat S_{y_i y_i}},
+
+    with Welch spectra (Hann window, 50 % overlap, constant detrend).  ``y`` is the spacing
+    error (vehicles 2..N-1; vehicle 1 has no error ahead) or the speed (vehicles 1..N-1).
+    Only bins with coherence near 1 *and* input power well above the leakage level are
+    trustworthy (see :func:`trusted`).
+
+    Parameters
+    ----------
+    trajectories : DataFrame
+        Long format (``time_s``, ``vehicle``, ``signal``), uniformly sampled.
+    signal : {"spacing_error_m", "speed_mps"}
+    nperseg : int, optional
+        Welch segment length in samples; default: the largest power of two giving at least
+        about eight half-overlapping segments (min 16).
+    discard_s : float, optional
+        Start-up transient to drop; default the first 10 % of the record.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``vehicle, frequency_hz, gain, phase_rad, coherence, input_psd`` (the Welch
+        PSD of the input signal :math:`y_{i-1}`; bins far below its maximum hold only window
+        leakage from excited bins, which coherence alone does not reveal for noise-free data).
+    """
+    if signal not in ("spacing_error_m", "speed_mps"):
+        raise InputError(
+            f"signal {signal!r} not supported; allowed: spacing_error_m, speed_mps",
+            field="signal",
+        )
+    wide = _wide(trajectories, signal)
+    t = wide.index.to_numpy(dtype=float)
+    if t.size < 16:
+        raise InputError(f"need at least 16 samples for spectra, got {t.size}", field="time_s")
+    dt = float(np.median(np.diff(t)))
+    if np.max(np.abs(np.diff(t) - dt)) > 0.01 * dt:
+        raise InputError(
+            f"time_s is not uniformly sampled (median step {dt:g} s); spectra need a fixed "
+            "logging step",
+            field="time_s",
+        )
+    if discard_s is None:
+        discard_s = DEFAULT_DISCARD_FRACTION * (t[-1] - t[0])
+    wide = wide.loc[t >= t[0] + discard_s - 1e-9 * dt]
+    fs = 1.0 / dt
+    vehicles = sorted(int(v) for v in wide.columns)
+    first = 2 if signal == "spacing_error_m" else 1
+    frames = []
+    for i in vehicles:
+        if i < first or (i - 1) not in wide.columns:
+            continue
+        xy = wide[[i - 1, i]].to_numpy(dtype=float)
+        run = _longest_finite_run(np.isfinite(xy).all(axis=1))
+        x, y = xy[run, 0], xy[run, 1]
+        if x.size < 16:
+            continue
+        seg = nperseg or max(16, 2 ** int(np.floor(np.log2(x.size / 4.5))))
+        seg = min(seg, x.size)
+        kw = {"fs": fs, "nperseg": seg, "window": "hann", "detrend": "constant"}
+        f, pxy = scipy.signal.csd(x, y, **kw)
+        _, pxx = scipy.signal.welch(x, **kw)
+        _, coh = scipy.signal.coherence(x, y, **kw)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h1 = pxy / pxx
+        frames.append(
+            pd.DataFrame(
+                {
+                    "vehicle": i,
+                    "frequency_hz": f,
+                    "gain": np.abs(h1),
+                    "phase_rad": np.angle(h1),
+                    "coherence": coh,
+                    "input_psd": pxx,
+                }
+            )
+        )
+    if not frames:
+        return pd.DataFrame(
+            columns=["vehicle", "frequency_hz", "gain", "phase_rad", "coherence", "input_psd"]
+        )
+    out = pd.concat(frames, ignore_index=True)
+    return out[out["frequency_hz"] > 0].reset_index(drop=True)
+
+
+def analytic_gamma_for_config(
+    config: dict, omega: np.ndarray, signal: str = "spacing_error_m"
+) -> np.ndarray | None:
+    """:func:`analytic_gamma` for a run's resolved configuration, or None if it is not LTI.
+
+    The protocol is LTI when both ``[controller.L1]`` and ``[controller.L2]`` have
+    ``kind = "linear"``; the topology and its parameters (``lookahead``, ``leader_weight``,
+    ``edges``) and the operator gains come from ``[controller]``, ``n`` from
+    ``[platoon] size``.
+    """
+    ctl = config.get("controller", {})
+    l1, l2 = ctl.get("L1", {}), ctl.get("L2", {})
+    protocol = ctl.get("protocol")
+    if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
+        return None
+    if l2.get("kind", "linear") != "linear":
+        return None
+    n = config.get("platoon", {}).get("size")
+    if not isinstance(n, int) or n < 3:
+        return None
+    try:
+        return analytic_gamma(
+            protocol,
+            n,
+            omega,
+            topology=ctl.get("topology", "predecessor"),
+            L1_gain=float(l1.get("gain", 1.0)),
+            L2_gain=float(l2.get("gain", 1.0)),
+            signal=signal,
+            lookahead=int(ctl.get("lookahead", 2)),
+            leader_weight=float(ctl.get("leader_weight", 1.0)),
+            edges=ctl.get("edges"),
+        )
+    except (InputError, np.linalg.LinAlgError):
+        return None
+
+
+def sup_gamma_for_config(config: dict, omega: np.ndarray | None = None) -> SupGamma | None:
+    r""":math:`\sup_{\omega,i}|\Gamma_i(j\omega)|` of a run's configuration on a grid, or None.
+
+    ``omega`` defaults to ``logspace(-3, 2, 4000)`` rad/s; None when the configuration is not LTI
+    (see :func:`analytic_gamma_for_config`).
+    """
+    grid = np.logspace(-3, 2, 4000) if omega is None else np.asarray(omega, dtype=float)
+    gamma = analytic_gamma_for_config(config, grid)
+    if gamma is None:
+        return None
+    mag = np.abs(gamma)
+    mag = np.where(np.isfinite(mag), mag, -np.inf)
+    row, col = np.unravel_index(np.argmax(mag), mag.shape)
+    return SupGamma(float(mag[row, col]), float(grid[col]), int(row) + 1)

@@ -1,0 +1,534 @@
+"""Self-contained HTML reports of runs and comparisons (plots embedded as PNG data URIs).
+
+* :func:`write_run_report` - ``report.html`` and ``metrics.csv`` (per-vehicle table) in a run.
+* :func:`write_comparison_report` - several runs side by side: one table, shared-axis plots and
+  a headline sentence, computed from the numbers, naming which controller keeps spacing errors
+  from growing down the platoon.
+* :func:`build_reports` - ``platoon report DIR...``.
+
+Reports read only the run directory files (:func:`platoon.analysis.load_run`).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from platoon.analysis import Run, load_run, per_vehicle_table, run_metrics, summary_row
+from platoon.errors import InputError
+from platoon.frequency import (
+    analytic_gamma_for_config,
+    empirical_gamma,
+    sup_gamma_for_config,
+    trusted,
+)
+
+REPORT = "report.html"
+METRICS_CSV = "metrics.csv"
+PER_VEHICLE_CSV = "per_vehicle.csv"
+#: Coherence above which an empirical |Gamma| point is drawn as trustworthy.
+COHERENCE_MIN = 0.9
+#: Most time samples drawn per curve (longer records are decimated for plotting only).
+MAX_PLOT_SAMPLES = 4000
+
+_CSS = """
+body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
+table{border-collapse:collapse;margin:1em 0;font-size:0.9em}
+th,td{border:1px solid #bbb;padding:3px 7px;text-align:right}
+th{background:#eee} td.l{text-align:left}
+.headline{font-size:1.15em;background:#f4f4ff;padding:0.7em;border-left:4px solid #557}
+img{max-width:100%;margin:0.5em 0}
+"""
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _subplots(rows: int, height: float, **kw: Any) -> tuple[Figure, Any]:
+    """A figure outside pyplot (no global backend state; rendered by Agg on savefig)."""
+    fig = Figure(figsize=(7.5, height), layout="constrained")
+    return fig, fig.subplots(rows, 1, squeeze=False, **kw)
+
+
+def _png(fig: Figure) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _img(uri: str, alt: str) -> str:
+    return f'<img src="{uri}" alt="{html.escape(alt)}">'
+
+
+def _fmt(v: Any) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "&ndash;"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def _table(df: pd.DataFrame, table_id: str) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+    body = []
+    for row in df.itertuples(index=False):
+        cells = "".join(
+            f'<td class="l">{_fmt(v)}</td>' if isinstance(v, str) else f"<td>{_fmt(v)}</td>"
+            for v in row
+        )
+        body.append(f"<tr>{cells}</tr>")
+    return f'<table id="{table_id}"><tr>{head}</tr>{"".join(body)}</table>'
+
+
+def _wide(run: Run, col: str) -> pd.DataFrame:
+    wide = run.trajectories.pivot_table(index="time_s", columns="vehicle", values=col, dropna=False)
+    step = max(1, len(wide) // MAX_PLOT_SAMPLES)
+    return wide.iloc[::step]
+
+
+def _metrics_of(run: Run) -> dict[str, Any]:
+    """Metrics recomputed from the files; runner-only fields (status...) kept from the JSON."""
+    metrics = run_metrics(run.trajectories, run.config, run.events)
+    if run.metrics:
+        for key in ("status", "wall_time_s", "platoon_version", "sumo_version"):
+            if run.metrics.get(key) is not None:
+                metrics[key] = run.metrics[key]
+    return metrics
+
+
+def _peaks(metrics: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    rows = metrics["string_stability"]["per_vehicle"]
+    i = np.array([r["vehicle"] for r in rows], dtype=float)
+    p = np.array([np.nan if r["peak_abs_error_m"] is None else r["peak_abs_error_m"] for r in rows])
+    return i, p
+
+
+def _plot_errors(run: Run, ax: Axes) -> None:
+    wide = _wide(run, "spacing_error_m")
+    cmap = matplotlib.colormaps["viridis"]
+    cols = [c for c in wide.columns if c >= 1]
+    for k, v in enumerate(cols):
+        ax.plot(
+            wide.index,
+            wide[v],
+            color=cmap(k / max(1, len(cols) - 1)),
+            lw=0.8,
+            label=f"e{v}" if len(cols) <= 10 else None,
+        )
+    ax.set(xlabel="time [s]", ylabel="spacing error e_i [m]")
+    if len(cols) <= 10 and ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+
+
+def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]]) -> None:
+    for label, metrics in items:
+        i, p = _peaks(metrics)
+        g = metrics["string_stability"]["growth"]["class"]
+        ax.semilogy(i, np.maximum(p, 1e-9), "o-", label=f"{label} ({g})")
+    ax.set(xlabel="vehicle index i", ylabel="peak |e_i| [m] (log)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+
+
+def _plot_heatmap(run: Run, ax: Axes, vmax: float | None = None) -> None:
+    wide = _wide(run, "spacing_error_m")
+    cols = [c for c in wide.columns if c >= 1]
+    data = wide[cols].to_numpy(dtype=float).T
+    vmax = vmax or float(np.nanmax(np.abs(data))) or 1.0
+    t = wide.index.to_numpy(dtype=float)
+    mesh = ax.pcolormesh(
+        t,
+        np.asarray(cols, dtype=float),
+        data,
+        cmap="RdBu_r",
+        vmin=-vmax,
+        vmax=vmax,
+        shading="nearest",
+    )
+    ax.figure.colorbar(mesh, ax=ax, label="e_i [m]")
+    ax.set(xlabel="time [s]", ylabel="vehicle index i")
+
+
+def _plot_speeds(run: Run, ax: Axes) -> None:
+    wide = _wide(run, "speed_mps")
+    cmap = matplotlib.colormaps["viridis"]
+    for k, v in enumerate(wide.columns):
+        ax.plot(
+            wide.index,
+            wide[v],
+            color="k" if v == 0 else cmap(k / len(wide.columns)),
+            lw=1.2 if v == 0 else 0.7,
+            label="leader" if v == 0 else None,
+        )
+    ax.set(xlabel="time [s]", ylabel="speed [m/s]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _plot_gamma(run: Run, ax: Axes) -> str:
+    """Empirical |Gamma_i| (coherent points bold) with the analytic curves when LTI."""
+    try:
+        emp = empirical_gamma(run.trajectories)
+    except InputError as exc:
+        ax.text(0.5, 0.5, f"no spectrum: {exc}", ha="center", transform=ax.transAxes)
+        return "empirical |Gamma| unavailable"
+    if emp.empty:
+        ax.text(0.5, 0.5, "no pair of followers to compare", ha="center", transform=ax.transAxes)
+        return "empirical |Gamma| needs at least two followers"
+    cmap = matplotlib.colormaps["viridis"]
+    vehicles = sorted(emp["vehicle"].unique())
+    fmax = float(emp["frequency_hz"].max()) if len(emp) else 1.0
+    omega = 2 * np.pi * np.logspace(np.log10(fmax) - 3, np.log10(fmax), 400)
+    ana = analytic_gamma_for_config(run.config, omega)
+    for k, v in enumerate(vehicles):
+        color = cmap(k / max(1, len(vehicles) - 1))
+        d = emp[emp["vehicle"] == v]
+        ax.loglog(d["frequency_hz"], d["gain"], ".", color=color, alpha=0.12, ms=3)
+        ok = d[trusted(d, COHERENCE_MIN)]
+        ax.loglog(ok["frequency_hz"], ok["gain"], "o", color=color, ms=3.5, label=f"Γ{v} emp.")
+        if ana is not None and v - 1 < ana.shape[0]:
+            ax.loglog(omega / (2 * np.pi), np.abs(ana[v - 1]), "-", color=color, lw=1.2)
+    ax.axhline(1.0, color="k", ls="--", lw=0.8)
+    ax.set(xlabel="frequency [Hz]", ylabel="|Γ_i(jω)| = |E_i/E_{i-1}|")
+    ax.grid(alpha=0.3, which="both")
+    if len(vehicles) <= 10 and ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, ncol=2)
+    note = (
+        f"points: H1 estimate, bold where coherence ≥ {COHERENCE_MIN} and the input "
+        "power is within 40 dB of its peak; "
+    )
+    note += (
+        "lines: analytic LTI response."
+        if ana is not None
+        else "no analytic curve (protocol not LTI or topology unsupported)."
+    )
+    sat = run.trajectories.get("saturated")
+    if ana is not None and sat is not None and bool(sat.fillna(False).any()):
+        share = float(sat[run.trajectories["vehicle"] >= 1].fillna(False).mean())
+        note += (
+            f" Commands were saturated in {100 * share:.0f} % of follower samples: the LTI "
+            "curve describes the unsaturated law only."
+        )
+    return note
+
+
+def _figure(plot, *args, size=(7.5, 3.6)) -> tuple[str, Any]:
+    fig = Figure(figsize=size, layout="constrained")
+    ax = fig.subplots()
+    out = plot(*args, ax) if plot is not _plot_peaks else plot(ax, *args)
+    return _png(fig), out
+
+
+def _page(title: str, body: list[str]) -> str:
+    return (
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>"
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
+        f"<h1>{html.escape(title)}</h1>" + "\n".join(body) + "</body></html>\n"
+    )
+
+
+def _growth_text(metrics: dict[str, Any]) -> str:
+    return summary_row(metrics)["growth"]
+
+
+def write_run_report(run_dir: str | Path) -> Path:
+    """Write ``report.html`` and ``metrics.csv`` (per-vehicle table) into a run directory.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+
+    Returns
+    -------
+    Path
+        The report's path.
+    """
+    run = load_run(run_dir)
+    metrics = _metrics_of(run)
+    ss = metrics["string_stability"]
+    table = per_vehicle_table(metrics)
+    _atomic_write(run.path / METRICS_CSV, table.to_csv(index=False).encode())
+    summary = pd.DataFrame([_summary(run.label, run, metrics)])
+    body = [
+        f"<p class='headline'>{html.escape(_run_headline(_run_label(run, metrics), metrics))}</p>",
+        _table(summary, "summary"),
+        f"<p>Strict verdicts: every pairwise ratio ≤ 1 + {ss['tolerance_rel']:g}. "
+        f"Growth rule: {html.escape(ss['growth']['rule'])}.</p>",
+        "<h2>Spacing errors</h2>",
+        _img(_figure(_plot_errors, run)[0], "spacing error over time"),
+        _img(_figure(_plot_peaks, [(run.label, metrics)])[0], "peak error vs vehicle index"),
+        _img(_figure(_plot_heatmap, run)[0], "spacing error heat map"),
+        "<h2>Speeds</h2>",
+        _img(_figure(_plot_speeds, run)[0], "speed profiles"),
+        "<h2>Error transfer |Γ(jω)|</h2>",
+    ]
+    uri, note = _figure(_plot_gamma, run)
+    body += [
+        _img(uri, "empirical and analytic Gamma"),
+        f"<p>{html.escape(note)}</p>",
+        "<h2>Per vehicle</h2>",
+        _table(table, "per-vehicle"),
+    ]
+    path = run.path / REPORT
+    _atomic_write(path, _page(f"platoon run: {run.label}", body).encode())
+    return path
+
+
+def _summary(label: str, run: Run, metrics: dict[str, Any]) -> dict[str, Any]:
+    """The table row of a run: :func:`summary_row` plus the analytic sup |Gamma| when LTI."""
+    sup = sup_gamma_for_config(run.config)
+    return {
+        "run": label,
+        **summary_row(metrics),
+        "analytic_sup_gamma": None if sup is None else sup.value,
+    }
+
+
+def _run_label(run: Run, metrics: dict[str, Any]) -> str:
+    what = ", ".join(str(metrics[k]) for k in ("protocol", "topology") if metrics.get(k))
+    return f"{run.label} ({what})" if what else run.label
+
+
+def _run_headline(label: str, metrics: dict[str, Any]) -> str:
+    ss = metrics["string_stability"]
+    h2t = ss["head_to_tail_ratio_linf"]
+    verdict = "strictly L2 string stable" if ss["strict_l2"] else "not strictly L2 string stable"
+    if ss["strict_l2"] is None:
+        verdict = "string stability not judged (fewer than two followers)"
+    ratio = f", head-to-tail peak ratio {h2t:.3g}" if h2t is not None else ""
+    cls = ss["growth"]["class"]
+    if cls == "bounded":
+        flat = h2t is None or h2t <= 1 + ss["tolerance_rel"]
+        trend = "does not grow along the platoon" if flat else "levels off within the platoon"
+        trend += " (bounded)"
+    elif cls == "indeterminate":
+        trend = "has no growth class (too few followers)"
+    else:
+        trend = f"grows {_growth_text(metrics).replace('polynomial', 'polynomially', 1)}"
+        trend = trend.replace("geometric", "geometrically", 1) + " along the platoon"
+    return f"{label}: {verdict}; the peak spacing error {trend}{ratio}."
+
+
+def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e-3) -> str:
+    """One sentence, from the numbers, on which controller keeps errors from growing.
+
+    Runs are grouped, best first: errors that do not grow (head-to-tail peak ratio
+    ``max|e_{N-1}| / max|e_1| <= 1 + tol``), errors that level off within the platoon (growth
+    class ``bounded`` but head-to-tail > 1), polynomial growth, geometric growth (which
+    compounds with platoon length), indeterminate; each with its measured head-to-tail ratio.
+    Collisions and overlapping vehicles (gap <= 0) are named.
+    """
+    groups: dict[str, list[str]] = {}
+    order = {"flat": 0, "levels": 1, "polynomial": 2, "geometric": 3, "indeterminate": 4}
+
+    def group(m: dict[str, Any]) -> str:
+        ss = m["string_stability"]
+        cls, h2t = ss["growth"]["class"], ss["head_to_tail_ratio_linf"]
+        if cls == "bounded":
+            return "flat" if h2t is None or h2t <= 1 + tol else "levels"
+        return cls
+
+    def h2t_text(m: dict[str, Any]) -> str:
+        h2t = m["string_stability"]["head_to_tail_ratio_linf"]
+        return "" if h2t is None else f"head-to-tail peak ratio {h2t:.3g}"
+
+    for lab, m in sorted(items, key=lambda it: order[group(it[1])]):
+        g = m["string_stability"]["growth"]
+        detail = [h2t_text(m)]
+        if group(m) == "polynomial" and g.get("exponent") is not None:
+            detail.insert(0, f"exponent {g['exponent']:.2f}")
+        if group(m) == "geometric" and g.get("ratio_per_vehicle") is not None:
+            detail.insert(0, f"x{g['ratio_per_vehicle']:.3f} per vehicle")
+        groups.setdefault(group(m), []).append(f"{lab} ({', '.join(d for d in detail if d)})")
+    phrases = {
+        "flat": "do not grow down the platoon under",
+        "levels": "level off within the platoon under",
+        "polynomial": "grow polynomially under",
+        "geometric": "grow geometrically under",
+        "indeterminate": "have no growth class (too few vehicles) under",
+    }
+    clauses = [f"{phrases[k]} {' and '.join(v)}" for k, v in groups.items()]
+    sentence = "Spacing errors " + "; ".join(clauses) + "."
+    if "flat" not in groups:
+        sentence = "No controller keeps spacing errors from growing down the platoon. " + sentence
+    collided = [lab for lab, m in items if m["safety"]["collisions"]]
+    if collided:
+        sentence += f" Collisions under {', '.join(collided)}."
+    overlapping = [lab for lab, m in items if m["safety"].get("overlap_steps")]
+    if overlapping:
+        sentence += f" Vehicles overlap (gap ≤ 0) under {', '.join(overlapping)}."
+    return sentence
+
+
+def write_comparison_report(
+    run_dirs: Sequence[str | Path],
+    out_dir: str | Path,
+    labels: Sequence[str] | None = None,
+    title: str | None = None,
+) -> Path:
+    """Compare several runs: ``out_dir/report.html`` and ``out_dir/metrics.csv``.
+
+    ``metrics.csv`` has one row per run (the table of the report); ``per_vehicle.csv`` the tidy
+    per-vehicle figures of every run.
+
+    Parameters
+    ----------
+    run_dirs : sequence of path
+    out_dir : path
+    labels : sequence of str, optional
+        Row labels (default: the runs' ``name``, or directory names when those repeat).
+    title : str, optional
+
+    Returns
+    -------
+    Path
+        The report's path.
+    """
+    runs = [load_run(d) for d in run_dirs]
+    if not runs:
+        raise InputError("nothing to compare: no run directories given")
+    if labels is None:
+        labels = [r.label for r in runs]
+        if len(set(labels)) < len(labels):
+            labels = [r.path.name for r in runs]
+    if len(labels) != len(runs):
+        raise InputError(f"{len(labels)} labels for {len(runs)} runs", field="labels")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    items = [(str(lab), _metrics_of(r)) for lab, r in zip(labels, runs, strict=True)]
+    summary = pd.DataFrame([_summary(lab, r, m) for (lab, m), r in zip(items, runs, strict=True)])
+    per_vehicle = pd.concat(
+        [per_vehicle_table(m).assign(run=lab) for lab, m in items], ignore_index=True
+    )
+    _atomic_write(out / METRICS_CSV, summary.to_csv(index=False).encode())
+    _atomic_write(out / PER_VEHICLE_CSV, per_vehicle.to_csv(index=False).encode())
+
+    peaks_uri = _figure(_plot_peaks, items, size=(7.5, 4.2))[0]
+    k = len(runs)
+    fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=True)
+    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
+        _plot_errors(run, ax)
+        ax.set_title(lab, fontsize=9)
+        ax.label_outer()
+    errors_uri = _png(fig)
+    vmax = max(float(np.nanmax(np.abs(r.trajectories["spacing_error_m"]))) for r in runs) or 1.0
+    fig, axes = _subplots(k, 2.4 * k, sharex=True)
+    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
+        _plot_heatmap(run, ax, vmax=vmax)
+        ax.set_title(lab, fontsize=9)
+        ax.label_outer()
+    heat_uri = _png(fig)
+    fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=True)
+    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
+        _plot_speeds(run, ax)
+        ax.set_title(lab, fontsize=9)
+        ax.label_outer()
+    speed_uri = _png(fig)
+    fig, axes = _subplots(k, 2.8 * k, sharex=True, sharey=True)
+    notes = []
+    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
+        notes.append(f"{lab}: {_plot_gamma(run, ax)}")
+        ax.set_title(lab, fontsize=9)
+        ax.label_outer()
+    gamma_uri = _png(fig)
+
+    title = title or "platoon comparison"
+    body = [
+        f"<p class='headline'>{html.escape(comparison_headline(items))}</p>",
+        "<h2>Metrics</h2>",
+        _table(summary, "metrics"),
+        "<p>head_to_tail = ||e_{N-1}|| / ||e_1||; analytic_sup_gamma = sup over ω and i of the "
+        "LTI |Γ_i(jω)| (blank when the law is not LTI); strict = every pairwise ratio ≤ 1 + "
+        f"{items[0][1]['string_stability']['tolerance_rel']:g}. Growth rule: "
+        f"{html.escape(items[0][1]['string_stability']['growth']['rule'])}.</p>",
+        "<h2>Peak spacing error along the platoon</h2>",
+        _img(peaks_uri, "peak error vs vehicle index, all controllers"),
+        "<h2>Spacing errors over time</h2>",
+        _img(errors_uri, "spacing errors, shared axes"),
+        _img(heat_uri, "spacing error heat maps, shared colour scale"),
+        "<h2>Speeds</h2>",
+        _img(speed_uri, "speed profiles"),
+        "<h2>Error transfer |Γ(jω)|</h2>",
+        _img(gamma_uri, "empirical and analytic Gamma"),
+        "<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>",
+        "<h2>Per vehicle</h2>",
+        _table(
+            per_vehicle[["run"] + [c for c in per_vehicle.columns if c != "run"]], "per-vehicle"
+        ),
+    ]
+    path = out / REPORT
+    _atomic_write(path, _page(title, body).encode())
+    return path
+
+
+def _is_run(path: Path) -> bool:
+    return (path / "config.toml").is_file() and (path / "trajectories.parquet").is_file()
+
+
+def _child_runs(path: Path) -> list[Path]:
+    for parent in (path / "runs", path):
+        if parent.is_dir():
+            found = sorted(p for p in parent.iterdir() if p.is_dir() and _is_run(p))
+            if found:
+                return found
+    return []
+
+
+def build_reports(paths: Sequence[str | Path]) -> list[Path]:
+    """(Re)build reports for ``platoon report DIR...``.
+
+    Each path is a sweep directory (``results.parquet``: handed to
+    ``platoon.sweep_report.write_sweep_report``), a run directory (run report) or a directory
+    of runs, ``DIR/runs/<label>/`` or ``DIR/<label>/`` (comparison report in ``DIR``).
+    """
+    written = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.is_dir():
+            raise InputError(
+                "not a directory (expected a run, comparison or sweep directory)", file=str(path)
+            )
+        if (path / "results.parquet").is_file():
+            try:
+                from platoon.sweep_report import write_sweep_report
+            except ImportError:
+                raise InputError(
+                    "sweep reports are not available in this version", file=str(path)
+                ) from None
+            written.append(Path(write_sweep_report(path)))
+        elif _is_run(path):
+            written.append(write_run_report(path))
+        elif runs := _child_runs(path):
+            written.append(
+                write_comparison_report(runs, path, labels=[r.name for r in runs], title=path.name)
+            )
+        else:
+            raise InputError(
+                "not a run, comparison or sweep directory (no config.toml + "
+                "trajectories.parquet, no runs/*/, no results.parquet)",
+                file=str(path),
+            )
+    return written

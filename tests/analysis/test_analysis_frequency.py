@@ -1,0 +1,142 @@
+"""Analytic |Gamma(jw)| against closed forms and an independent state-space frequency response."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from platoon.errors import InputError
+from platoon.frequency import analytic_gamma, laplacian, sup_gamma
+
+OMEGA = np.logspace(-3, 1.5, 600)
+
+
+def test_conventional_predecessor_unit_gains_is_closed_form():
+    s = 1j * OMEGA
+    closed = (s + 1) / (s**2 + s + 1)
+    gamma = analytic_gamma("conventional", 7, OMEGA)
+    assert gamma.shape == (6, OMEGA.size)
+    assert np.all(np.isnan(gamma[0]))  # vehicle 1 has no error ahead
+    np.testing.assert_allclose(gamma[1:], np.broadcast_to(closed, (5, OMEGA.size)), rtol=1e-9)
+    speed = analytic_gamma("conventional", 7, OMEGA, signal="speed_mps")
+    np.testing.assert_allclose(speed, np.broadcast_to(closed, (6, OMEGA.size)), rtol=1e-9)
+
+
+def test_conventional_sup_is_1468_at_0855():
+    # closed form: d/dw |G|^2 = 0 on a fine grid of the formula computed here
+    w = np.linspace(0.5, 1.2, 200001)
+    g2 = (1 + w**2) / ((1 - w**2) ** 2 + w**2)
+    k = np.argmax(g2)
+    sup = sup_gamma("conventional", 6)
+    assert sup.value == pytest.approx(np.sqrt(g2[k]), rel=1e-7)
+    assert sup.omega_rad_s == pytest.approx(w[k], abs=1e-4)
+    assert sup.value == pytest.approx(1.468, abs=5e-4)
+    assert sup.omega_rad_s == pytest.approx(0.855, abs=1e-3)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "naive"])
+def test_compositional_predecessor_ratio_is_i_over_i_minus_1(protocol):
+    n = 8
+    gamma = analytic_gamma(protocol, n, OMEGA)
+    s = 1j * OMEGA
+    for i in range(2, n):  # E_i = i s^2 (s+1)^-(i+1) X_0  =>  Gamma_i = i/(i-1) / (s+1)
+        np.testing.assert_allclose(gamma[i - 1], i / (i - 1) / (s + 1), rtol=1e-8)
+    low = analytic_gamma(protocol, n, np.array([1e-5]))[1:, 0]
+    np.testing.assert_allclose(np.abs(low), [i / (i - 1) for i in range(2, n)], rtol=1e-4)
+    # ... so the compositional law on a directed path is not strictly string stable
+    assert sup_gamma(protocol, n).value > 1.0
+
+
+def test_gps_absolute_velocity_feedback_is_strictly_string_stable():
+    s = 1j * OMEGA
+    gamma = analytic_gamma("compositional", 6, OMEGA, L2_topology="absolute")
+    np.testing.assert_allclose(gamma[1:], np.broadcast_to(1 / (s + 1), (4, OMEGA.size)), rtol=1e-8)
+    assert sup_gamma("compositional", 6, L2_topology="absolute").value <= 1.0
+
+
+@pytest.mark.parametrize("topology", ["predecessor", "bidirectional", "leader-predecessor"])
+@pytest.mark.parametrize("protocol", ["compositional", "conventional", "naive"])
+def test_matches_independent_state_space_response(protocol, topology, lti):
+    """C (jw I - A)^-1 B of the test's own first-order state-space model, leader input
+    (x0, v0) = (1, jw)."""
+    n = 6
+    a, b = lti.feedback(protocol, lti.path_laplacian(topology, n), lti.path_laplacian(topology, n))
+    m = n - 1
+    amat = np.block([[np.zeros((m, m)), np.eye(m)], [-b[1:, 1:], -a[1:, 1:]]])
+    bmat = np.block([[np.zeros((m, 2))], [-b[1:, :1], -a[1:, :1]]])
+    x_f = np.empty((m, OMEGA.size), dtype=complex)
+    for k, w in enumerate(OMEGA):
+        z = np.linalg.solve(1j * w * np.eye(2 * m) - amat, bmat @ np.array([1.0, 1j * w]))
+        x_f[:, k] = z[:m]
+    x = np.vstack([np.ones(OMEGA.size), x_f])
+    e = x[:-1] - x[1:]
+    expected = e[1:] / e[:-1]
+    gamma = analytic_gamma(protocol, n, OMEGA, topology=topology)
+    np.testing.assert_allclose(gamma[1:], expected, rtol=1e-6)
+    np.testing.assert_allclose(
+        analytic_gamma(protocol, n, OMEGA, topology=topology, signal="speed_mps"),
+        x[1:] / x[:-1],
+        rtol=1e-6,
+    )
+
+
+def test_compositional_equals_naive_for_linear_operators():
+    for topology in ("predecessor", "bidirectional", "leader-predecessor", "lookahead"):
+        comp = analytic_gamma("compositional", 7, OMEGA, topology, 0.7, 1.9)
+        naive = analytic_gamma("naive", 7, OMEGA, topology, 0.7, 1.9)
+        np.testing.assert_allclose(comp, naive, rtol=1e-12, equal_nan=True)
+
+
+def test_local_laplacians_follow_controllers_conventions(lti):
+    for topology in ("predecessor", "bidirectional", "leader-predecessor"):
+        np.testing.assert_array_equal(laplacian(topology, 6), lti.path_laplacian(topology, 6))
+    from platoon.frequency import _local_laplacian
+
+    for topology in ("predecessor", "bidirectional", "leader-predecessor", "lookahead"):
+        np.testing.assert_array_equal(_local_laplacian(topology, 7), laplacian(topology, 7))
+
+
+def test_custom_edges_and_bad_names():
+    edges = [[1, 0, 1.0], [2, 1, 2.0]]
+    np.testing.assert_array_equal(
+        laplacian("custom", 3, edges=edges), [[0, 0, 0], [-1, 1, 0], [0, -2, 2]]
+    )
+    with pytest.raises(InputError, match="unknown topology 'ring'"):
+        analytic_gamma("conventional", 5, OMEGA, topology="ring")
+    with pytest.raises(InputError, match="protocol 'pid' has no LTI form"):
+        analytic_gamma("pid", 5, OMEGA)
+
+
+def test_analytic_gamma_for_config():
+    from platoon.frequency import analytic_gamma_for_config
+
+    cfg = {
+        "platoon": {"size": 5},
+        "controller": {
+            "protocol": "conventional",
+            "topology": "leader-predecessor",
+            "leader_weight": 2.0,
+            "L1": {"kind": "linear", "gain": 0.5},
+            "L2": {"kind": "linear", "gain": 1.5},
+        },
+    }
+    np.testing.assert_allclose(
+        analytic_gamma_for_config(cfg, OMEGA),
+        analytic_gamma("conventional", 5, OMEGA, "leader-predecessor", 0.5, 1.5, leader_weight=2.0),
+        equal_nan=True,
+    )
+    cfg["controller"]["L2"]["kind"] = "saturated"
+    assert analytic_gamma_for_config(cfg, OMEGA) is None
+
+
+def test_empirical_gamma_refuses_bad_input(sim):
+    import pandas as pd
+
+    from platoon.frequency import empirical_gamma
+
+    traj = pd.read_parquet(sim(duration_s=30.0) / "trajectories.parquet")
+    with pytest.raises(InputError, match="signal 'gap_m' not supported"):
+        empirical_gamma(traj, signal="gap_m")
+    jittered = traj[~traj.time_s.between(10.0, 12.0)]
+    with pytest.raises(InputError, match="not uniformly sampled"):
+        empirical_gamma(jittered)
