@@ -72,28 +72,20 @@ import pandas as pd
 import scipy.integrate
 import scipy.stats
 
+from platoon import rundir as rd
 from platoon.errors import InputError
+from platoon.rundir import EVENT_COLUMNS
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-#: Columns every ``trajectories.parquet`` must have (SPEC data contract).
-REQUIRED_COLUMNS = (
-    "time_s",
-    "vehicle",
-    "position_m",
-    "speed_mps",
-    "accel_mps2",
-    "command_mps2",
-    "gap_m",
-    "spacing_error_m",
-)
-#: Columns of ``events.csv``.
-EVENT_COLUMNS = ("time_s", "kind", "vehicle", "other", "detail")
+#: Columns every ``trajectories.parquet`` must have (the data contract, less ``saturated``,
+#: which older or external runs may lack).
+REQUIRED_COLUMNS = rd.COLUMNS[:-1]
 #: Files a run directory must hold.
-RUN_FILES = ("config.toml", "trajectories.parquet")
+RUN_FILES = (rd.CONFIG, rd.TRAJECTORIES)
 
 #: Default relative tolerance of the strict string-stability verdicts.
 DEFAULT_TOL = 1e-3
