@@ -104,3 +104,48 @@ def test_shipped_paper_examples_match_the_paper_command():
         built = experiment_from_dict(d)
         assert shipped.controller == built.controller and shipped.initial == built.initial
         assert (shipped.duration_s, shipped.step_s) == (built.duration_s, built.step_s)
+
+
+def test_compare_writes_one_report_with_every_controller(tmp_path):
+    from html.parser import HTMLParser
+
+    exp = write(tmp_path, 'name = "cmp"\nduration_s = 20.0\nstep_s = 0.05\n'
+                '[platoon]\nsize = 5\n[leader]\nprofile = "sinusoid"\nfrequency_hz = 0.13\n'
+                'start_s = 0.0\n')
+    out = tmp_path / "cmp"
+    assert main(["compare", str(exp), "--controllers", "compositional,conventional,naive",
+                 "--out", str(out), "--quiet"]) == 0
+    table = pd.read_csv(out / "metrics.csv")
+    assert sorted(table["protocol"]) == ["compositional", "conventional", "naive"]
+    growth = dict(zip(table["protocol"], table["growth_class"], strict=True))
+    assert growth["conventional"] == "geometric"
+    cells = []
+
+    class Cells(HTMLParser):
+        def handle_data(self, data):
+            cells.append(data.strip())
+
+    Cells().feed((out / "report.html").read_text())
+    for p in ("compositional", "conventional", "naive"):
+        assert p in cells
+    # rebuilt from the files alone, without rerunning
+    (out / "report.html").unlink()
+    assert main(["report", str(out), "--quiet"]) == 0
+    assert (out / "report.html").is_file()
+
+
+@pytest.mark.parametrize("controllers", ["compositional,pid", "", "naive,naive"])
+def test_compare_refuses_unknown_controllers(tmp_path, capsys, controllers):
+    exp = write(tmp_path, "[platoon]\nsize = 3\n")
+    assert main(["compare", str(exp), "--controllers", controllers,
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "--controllers" in capsys.readouterr().err
+
+
+def test_report_on_bad_directories_exits_2(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "not a directory" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["report", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert "empty" in err and "Traceback" not in err

@@ -1,0 +1,51 @@
+"""The string-stability classification is a property of the law, not of the plant: the same
+experiment on SUMO and on the ideal plant gets the same verdicts and growth classes, and they
+agree with the analytic frequency response."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from platoon.analysis import run_metrics
+from platoon.config import experiment_from_dict, to_dict
+from platoon.frequency import analytic_gamma
+from platoon.runner import simulate
+
+OMEGA = 0.8556  # rad/s: where the conventional law's |Gamma| peaks (1.468)
+EXP = {
+    "name": "ss",
+    "plant": "sumo",
+    "duration_s": 60.0,
+    "step_s": 0.05,
+    "platoon": {"size": 7, "spacing_m": 20.0, "accel_max_mps2": 50.0,
+                "decel_max_mps2": 50.0},
+    "leader": {"profile": "sinusoid", "speed_mps": 25.0, "amplitude_mps": 0.3,
+               "frequency_hz": OMEGA / (2 * np.pi), "start_s": 0.0},
+    "sumo": {"scenario": "highway"},
+    "output": {"report": False},
+}
+
+
+@pytest.mark.parametrize("protocol", ["conventional", "compositional"])
+def test_same_classification_on_sumo_and_ideal(tmp_path, protocol):
+    found = {}
+    for plant in ("sumo", "ideal"):
+        d = copy.deepcopy(EXP)
+        d["plant"] = plant
+        d["controller"] = {"protocol": protocol}
+        exp = experiment_from_dict(d)
+        res = simulate(exp, tmp_path / plant)
+        assert res.status == "ok"
+        m = run_metrics(res.trajectories, to_dict(exp), res.events, discard_s=20.0)
+        found[plant] = m["string_stability"]
+    sumo, ideal = found["sumo"], found["ideal"]
+    assert sumo["growth"]["class"] == ideal["growth"]["class"]
+    assert sumo["strict_linf"] == ideal["strict_linf"] is False
+    # steady-state pairwise ratios at the excitation frequency against the analytic |Gamma_i|
+    gamma = np.abs(analytic_gamma(protocol, 7, np.array([OMEGA])))[1:, 0]
+    for ss in (sumo, ideal):
+        ratios = np.array([v["ratio_linf"] for v in ss["per_vehicle"][1:]], float)
+        np.testing.assert_allclose(ratios, gamma, rtol=0.03)
+    expected = "geometric" if protocol == "conventional" else {"polynomial", "bounded"}
+    assert sumo["growth"]["class"] in (expected if isinstance(expected, set) else {expected})
