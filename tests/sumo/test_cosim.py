@@ -182,3 +182,27 @@ def test_longer_than_the_road_and_beacon_interval_refused(tmp_path, capsys):
     assert "comms.beacon_interval_s: 0.25 is not a multiple of step_s = 0.1" in (
         capsys.readouterr().err
     )
+
+
+def test_a_users_own_network_runs(tmp_path):
+    """Not a shipped scenario: the experiment names a .sumocfg and an edge list."""
+    import shutil
+
+    from platoon.scenarios import find_scenarios_dir
+
+    src = find_scenarios_dir() / "highway"
+    shutil.copy(src / "highway.net.xml", tmp_path / "my.net.xml")
+    (tmp_path / "my.sumocfg").write_text(
+        '<configuration><input><net-file value="my.net.xml"/></input></configuration>')
+    d = copy.deepcopy(BASE)
+    d["sumo"] = {"sumocfg": "my.sumocfg", "edges": ["h0", "h1"], "lane": 0,
+                 "depart_pos_m": 3990.0}
+    d["duration_s"] = 5.0
+    f = tmp_path / "mine.toml"
+    f.write_text(toml(d))
+    out = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(out), "--quiet"]) == 0
+    traj = pd.read_parquet(out / rd.TRAJECTORIES)
+    lead = traj.query("vehicle == 0").position_m.to_numpy()
+    assert lead[0] == pytest.approx(3990.0) and lead[-1] > 4000.0  # crossed h0 -> h1
+    assert np.all(np.diff(lead) > 0)
