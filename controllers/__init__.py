@@ -38,6 +38,7 @@ from controllers.protocols import (
     NaiveSerial,
     SecondOrderProtocol,
     check_joint_connectivity,
+    sinusoidal_joint_window,
 )
 
 __all__ = [
@@ -63,6 +64,7 @@ __all__ = [
     "TimeVarying",
     "bidirectional_path",
     "check_joint_connectivity",
+    "sinusoidal_joint_window",
     "from_adjacency",
     "from_edges",
     "leader_predecessor",

@@ -34,7 +34,7 @@ import numpy.typing as npt
 
 from controllers.errors import AssumptionError, ControllerError, GraphError
 from controllers.graphs import Graph, _format_vehicles
-from controllers.operators import Operator, Saturated, TimeVarying
+from controllers.operators import Operator, Saturated, SinusoidalGating, TimeVarying
 
 __all__ = [
     "PROTOCOLS",
@@ -111,6 +111,8 @@ def _check_operators(
     for op, label in zip(ops, labels, strict=True):
         if op.relative:
             op.graph.check_spanning_tree(label)
+        if isinstance(op, TimeVarying) and isinstance(op.gating, SinusoidalGating):
+            check_joint_connectivity(op, **sinusoidal_joint_window(op), label=label)
     if composed and not ops[-1].relative:
         warnings.warn(
             f"{outer}: {_kind(ops[-1])} is absolute feedback; Assumption 1 (relative feedback) "
@@ -297,6 +299,11 @@ class Conventional(SecondOrderProtocol):
     ) -> None:
         super().__init__((L_pos, L_vel), ("L_pos", "L_vel"), False, offsets, accel_limits)
         self.L_pos, self.L_vel = self.operators
+        if not self.L_pos.relative:
+            raise AssumptionError(
+                f"L_pos: an absolute operator ({_kind(self.L_pos)}) compares a position with a "
+                f"reference velocity; absolute (GPS) velocity feedback belongs in L_vel"
+            )
 
     def accel(self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None) -> FloatArray:
         xt, v = self._inputs(x, v)
@@ -332,6 +339,12 @@ class NaiveSerial(SecondOrderProtocol):
     ) -> None:
         super().__init__((L1, L2), ("L1", "L2"), True, offsets, accel_limits)
         self.L1, self.L2 = self.operators
+        if not self.L2.relative:
+            raise AssumptionError(
+                f"L2: the naive serial law applies L2 to L1(x) as well as to v, so an absolute "
+                f"operator ({_kind(self.L2)}) would compare a position error with a reference "
+                f"velocity; use the compositional law for absolute (GPS) feedback"
+            )
         # L2 acts on two signals; a delayed L2 needs a second, independent history.
         self._L2_of_L1x = copy.deepcopy(self.L2) if self.L2.delayed else self.L2
 
@@ -571,6 +584,26 @@ def check_joint_connectivity(
                 f"the integrated adjacency has no directed spanning tree rooted at the leader "
                 f"(vehicle 0); unreachable vehicles: {_format_vehicles(unreachable)}"
             )
+
+
+def sinusoidal_joint_window(op: TimeVarying, windows: int = 4) -> dict[str, float]:
+    """Window, horizon and threshold for :func:`check_joint_connectivity` of a sinusoidal gating.
+
+    ``T = 2 pi / min_i omega_i``: every window of that length holds one full period of each
+    ``D_ii``, whose integral is ``2 / omega_i``, so every edge ``(i, j)`` integrates to at least
+    ``k w_ij 2 / omega_max``; ``delta`` is half of that smallest guaranteed value (any
+    ``delta > 0`` would do for Prop. 3; tying it to the gains keeps small gains admissible).
+    """
+    omega = np.abs(np.asarray(op.gating.omega, dtype=float))
+    gain = float(np.min(np.broadcast_to(np.asarray(op.gain, dtype=float), omega.shape)))
+    w = op.graph.weights
+    w_min = float(w.min()) if w.size else 1.0
+    window = 2.0 * math.pi / float(omega.min())
+    return {
+        "window_s": window,
+        "horizon_s": windows * window,
+        "delta": 0.5 * gain * w_min * 2.0 / float(omega.max()),
+    }
 
 
 def _masked(matrix: typing.Any, keep: npt.NDArray[np.bool_]) -> typing.Any:

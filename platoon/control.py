@@ -59,7 +59,9 @@ def build_operator(spec: OperatorSpec, graph, exp: Experiment, leader: LeaderPro
 
 
 def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experiment>"):
-    """The experiment's protocol, with the paper's assumptions checked.
+    """The experiment's protocol, with the paper's assumptions checked by the protocol itself
+    (spanning trees, joint connectivity of time-varying operators, delayed and absolute
+    operators only where they are admissible).
 
     Violations (no spanning tree, a delayed inner operator, ...) become an
     :class:`~platoon.errors.InputError` naming the file and the ``controller`` field.
@@ -69,14 +71,6 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
         graph = build_graph(exp)
         l1 = build_operator(c.L1, graph, exp, leader)
         l2 = build_operator(c.L2, graph, exp, leader)
-        for label, op, spec in (("L1", l1, c.L1), ("L2", l2, c.L2)):
-            if spec.kind == "time-varying":
-                period = 2 * np.pi / float(np.min(spec.omega))
-                ctl.check_joint_connectivity(
-                    op, window_s=period, horizon_s=period * float(np.clip(exp.duration_s
-                                                                           / period, 1, 10)),
-                    delta=0.1, label=label, step_s=period / 20,
-                )
         cls = ctl.PROTOCOLS[c.protocol]
         return cls(l1, l2, offsets=desired_offsets(exp))
     except ctl.ControllerError as exc:

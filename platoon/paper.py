@@ -41,8 +41,11 @@ CHOICES = {
         "L1 = L_path, L2 = GPS absolute velocity feedback with d_i = 1; GPS samples of the "
         "reference (leader) speed arrive at Poisson times of mean inter-arrival 1 s (seed 11), "
         "tau_i(t) = age of the last sample; the leader speeds up from 20 to 25 m/s at 1 m/s^2 "
-        "from t = 5 s; initial spacing errors ~ U[-1, 1] m (seed 11); conventional ideal uses "
-        "a GPS sample every step; step 0.01 s; horizon 60 s"
+        "from t = 5 s; initial spacing errors ~ U[-1, 1] m (seed 11); every variant uses the "
+        "paper's operator L2 = D x(t) - D_tau(t) 1 x_GPS (own speed current, reference "
+        "delayed): compositional u = -L2(v + L_path x) - L_path v, conventional "
+        "u = -L2(v) - L_path x; conventional ideal gets a GPS sample every step; step 0.01 s; "
+        "horizon 60 s"
     ),
 }
 VARIANTS = {
@@ -115,10 +118,12 @@ def experiment_dict(case: str, variant: str) -> dict:
         d = _base(f"paper-gps-delay-{variant}", 60.0, 11, errors, leader)
         d["platoon"]["accel_max_mps2"] = [1.0] + [1.0e6] * (N - 1)  # the leader's ramp
         protocol, mode = variant.split("-")
+        # The same operator L2(x_t, t) = D x(t) - D_tau(t) 1 x_GPS for every variant: "the
+        # same conventional protocol subject to the same delays" (paper Sec. V-C).
         gps = {"kind": "gps", "gain": 1.0, "seed": 11, "mean_interarrival_s": 1.0,
-               "history_compensation": protocol == "compositional"}
+               "history_compensation": True}
         if mode == "ideal":
-            gps.update(mean_interarrival_s=0.0, history_compensation=True)
+            gps["mean_interarrival_s"] = 0.0
         d["controller"] = {"protocol": protocol, "L1": {"kind": "linear"}, "L2": gps}
         return d
     raise KeyError(case)

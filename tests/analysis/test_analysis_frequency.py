@@ -140,3 +140,25 @@ def test_empirical_gamma_refuses_bad_input(sim):
     jittered = traj[~traj.time_s.between(10.0, 12.0)]
     with pytest.raises(InputError, match="not uniformly sampled"):
         empirical_gamma(jittered)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "conventional", "naive"])
+@pytest.mark.parametrize("topology", ["predecessor", "bidirectional", "leader-predecessor"])
+def test_protocol_matrices_are_the_controllers_linearisation(protocol, topology):
+    """The analytic |Gamma| rests on u = -A v - B x; derive A, B from the controller code."""
+    import controllers as ctl
+    from platoon.frequency import protocol_matrices
+
+    n = 5
+    graph = {"predecessor": ctl.predecessor_following(n),
+             "bidirectional": ctl.bidirectional_path(n),
+             "leader-predecessor": ctl.leader_predecessor(n)}[topology]
+    law = ctl.PROTOCOLS[protocol](ctl.Linear(graph, 1.3), ctl.Linear(graph, 0.7))
+    x0, v0 = np.zeros(n), np.zeros(n)
+    eye = np.eye(n)
+    jac_x = np.column_stack([law.accel(0.0, eye[k], v0) for k in range(n)])
+    jac_v = np.column_stack([law.accel(0.0, x0, eye[k]) for k in range(n)])
+    lap = np.asarray(graph.laplacian.toarray())
+    A, B = protocol_matrices(protocol, 1.3 * lap, 0.7 * lap)
+    np.testing.assert_allclose(-jac_v, A, atol=1e-12)
+    np.testing.assert_allclose(-jac_x, B, atol=1e-12)

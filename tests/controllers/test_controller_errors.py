@@ -181,7 +181,7 @@ def test_absolute_inner_operator_is_refused_and_outermost_warns() -> None:
         match=r"^L2: AbsoluteFeedback is absolute feedback; "
         r"Assumption 1 \(relative feedback\) is relaxed",
     ):
-        NaiveSerial(Linear(PATH6), AbsoluteFeedback(PATH6))
+        Compositional(Linear(PATH6), AbsoluteFeedback(PATH6))
     with pytest.warns(UserWarning, match=r"^L3: DelayedAbsolute is absolute feedback"):
         CompositionalN([Linear(PATH6), Linear(PATH6), DelayedAbsolute(1.0, lambda t: 0.0, GPS)])
     with warnings.catch_warnings():
@@ -271,3 +271,38 @@ def test_bad_joint_connectivity_arguments_are_refused() -> None:
         check_joint_connectivity(op, 10.0, 5.0, 0.1, label="L2")
     with pytest.raises(ControllerError, match=r"joint connectivity applies to TimeVarying"):
         check_joint_connectivity(Linear(PATH6), 10.0, 20.0, 0.1)  # type: ignore[arg-type]
+
+
+def test_absolute_operators_only_where_they_make_sense():
+    import numpy as np
+    import pytest
+
+    from controllers import (
+        AssumptionError,
+        Conventional,
+        DelayedAbsolute,
+        Linear,
+        NaiveSerial,
+        predecessor_following,
+    )
+
+    g = predecessor_following(4)
+    gps = DelayedAbsolute(1.0, lambda t: 20.0, [np.array([0.0])] * 4)
+    with pytest.raises(AssumptionError, match="L_pos: an absolute operator"):
+        Conventional(gps, Linear(g))
+    with pytest.warns(UserWarning):  # outermost absolute in a composition: allowed, warned
+        with pytest.raises(AssumptionError, match="L2: the naive serial law applies L2 to L1"):
+            NaiveSerial(Linear(g), gps)
+    Conventional(Linear(g), gps)  # absolute velocity feedback: the paper's conventional GPS law
+
+
+def test_small_gains_keep_time_varying_protocols_admissible():
+    import numpy as np
+
+    from controllers import Compositional, SinusoidalGating, TimeVarying, predecessor_following
+
+    g = predecessor_following(6)
+    rng = np.random.default_rng(0)
+    for gain in (1.0, 0.05, 0.01, 0.001):
+        gating = SinusoidalGating.random(6, rng)
+        Compositional(TimeVarying(g, gating, gain), TimeVarying(g, gating, gain))

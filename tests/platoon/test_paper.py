@@ -86,7 +86,12 @@ def test_gps_delay_claims(tmp_path):
     ideal = r["conventional-ideal"][1]
     delayed = r["conventional-delayed"][1]
     # compositional with delays oscillates far less than conventional with the same delays
-    assert comp["speed_error_energy_m2ps"] < delayed["speed_error_energy_m2ps"] / 100
-    # and still reaches consensus, even better than conventional with ideal feedback
+    assert comp["speed_error_energy_m2ps"] < delayed["speed_error_energy_m2ps"] / 5
+    assert comp["peak_error_m"] < delayed["peak_error_m"] / 3
+    # the delays hurt the conventional law: more oscillation than with ideal feedback
+    assert delayed["speed_error_energy_m2ps"] > 3 * ideal["speed_error_energy_m2ps"]
+    assert delayed["final_position_disagreement_m"] > 0.5  # still oscillating after 60 s
+    # compositional reaches consensus despite the delays, better than conventional with
+    # ideal feedback does
     assert comp["final_speed_disagreement_mps"] < 1e-3
-    assert ideal["speed_error_energy_m2ps"] < delayed["speed_error_energy_m2ps"] / 100
+    assert comp["final_speed_disagreement_mps"] < ideal["final_speed_disagreement_mps"] / 100
