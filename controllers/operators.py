@@ -30,6 +30,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 
+try:  # the C++ kernel behind ``csr_array @ vector``, without ~10 us of dispatch per call
+    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
+except ImportError:  # pragma: no cover - private scipy API; fall back to the operator
+    _csr_matvec = None
+
 from controllers.errors import ControllerError, GraphError
 from controllers.graphs import Graph
 
@@ -103,7 +108,13 @@ def _edge_signal(nbr: ArrayLike, graph: Graph, who: str) -> FloatArray:
 def _laplacian_apply(graph: Graph, z: FloatArray, nbr: FloatArray | None, who: str) -> FloatArray:
     """``(L z)_i = sum_e w_e (z_i - nbr_e)``; CSR matvec ``L z`` when ``nbr`` is ``None``."""
     if nbr is None:
-        return graph.laplacian @ z
+        lap = graph.laplacian
+        if _csr_matvec is None:
+            return lap @ z
+        n = lap.shape[0]
+        out = np.zeros(n)
+        _csr_matvec(n, n, lap.indptr, lap.indices, lap.data, np.ascontiguousarray(z), out)
+        return out
     nbr = _edge_signal(nbr, graph, who)
     diff = graph.weights * (z[graph.rows] - nbr)
     return np.bincount(graph.rows, weights=diff, minlength=graph.n)

@@ -275,6 +275,8 @@ class Compositional(SecondOrderProtocol):
         return self._output(-L2.value(v + e, t, ny) - edot)
 
     def record(self, t: float, x: ArrayLike, v: ArrayLike) -> None:
+        if not (self.L1.delayed or self.L2.delayed):
+            return  # nothing keeps history: skip the L1(x) evaluation
         xt, v = self._inputs(x, v)
         self.L1.record(t, xt)
         self.L2.record(t, v + self.L1.value(xt, t))
@@ -357,6 +359,8 @@ class NaiveSerial(SecondOrderProtocol):
         return self._output(u)
 
     def record(self, t: float, x: ArrayLike, v: ArrayLike) -> None:
+        if not self.L2.delayed:
+            return  # nothing keeps history: skip the L1(x) evaluation
         xt, v = self._inputs(x, v)
         self.L2.record(t, v)
         self._L2_of_L1x.record(t, self.L1.value(xt, t))

@@ -119,7 +119,11 @@ class TrajectoryLogger:
         fields += [pa.field("saturated", pa.bool_())]
         fields += [pa.field(c, pa.float64()) for c in self.extra]
         self.schema = pa.schema(fields)
-        self._writer = pq.ParquetWriter(self._tmp, self.schema, compression="zstd")
+        # Dictionary encoding only for the vehicle index: float columns are (nearly) unique,
+        # so pyarrow's default attempt to dictionary-encode them costs ~4x the write time and
+        # makes larger files (falls back to plain encoding after the page limit).
+        self._writer = pq.ParquetWriter(self._tmp, self.schema, compression="zstd",
+                                        use_dictionary=["vehicle"])
         self.rows = 0
 
     def log(self, time_s: float, saturated: np.ndarray, **columns: np.ndarray) -> None:

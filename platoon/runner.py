@@ -137,14 +137,15 @@ def simulate(
                     x = x + sensing.dx
                     v = v + sensing.dv
                 u = protocol.accel(t, x, v, link=link)
+                u0 = lead_cmd(t, v_leader)
                 if first[0]:
                     first[0] = False
                     raw[:] = u
-                    raw[0] = lead_cmd(t, v_leader)
+                    raw[0] = u0
                     if link is not None:
                         link.end_evaluation()
                 u = np.clip(u, lo, hi)
-                u[0] = lead_cmd(t, v_leader)
+                u[0] = u0
                 return u
 
             bar = _progress(exp.steps, quiet, exp.name)

@@ -50,6 +50,12 @@ it is negative when the gap is below minGap and stays available while vehicles o
 where the leader found is the predecessor (NaN otherwise); it equals the geometric gap to
 1e-6 m for same-lane consecutive members, across edges and junctions.
 
+To keep the per-step cost near libsumo's own, the N ``getLeader`` calls are made only when a
+vehicle other than the members is on the lanes under the platoon (counted with one
+``lane.getLastStepVehicleIDs`` per lane, 1-3 lanes): when the lanes hold exactly the members,
+in order, every member's leader is its predecessor at the geometric gap, there is no cut-in,
+and ``leader_gap_sumo_m`` is that geometric gap (measured identical to 1.8e-12 m).
+
 Commands and release
 --------------------
 Per step: ``u = policy(t, x, v)``; NaN (and, for a ``traffic`` leader, any value) means "not
@@ -76,12 +82,14 @@ start, not every step. After control ended ``advance`` keeps returning ``None``.
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import shutil
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -393,6 +401,8 @@ class _Road:
     offsets: np.ndarray           # route position of the start of each edge
     length_m: float               # route position of the end of the last edge
     additional_files: list[Path] = field(default_factory=list)
+    #: (start_m, end_m, lane_id) of every lane of the path, junction-internal lanes included
+    path_lanes: list[tuple[float, float, str]] = field(default_factory=list)
 
 
 def _files_of(cfg: Path, root: ET.Element, option: str) -> list[Path]:
@@ -476,6 +486,7 @@ def _read_road(setup: SumoSetup) -> _Road:
     lane_idx = [setup.lane]
     lane_len = [lanes[edges[0]][setup.lane][1]]
     offsets = [0.0]
+    path = [(0.0, lane_len[0], f"{edges[0]}_{setup.lane}")]
     for k in range(len(edges) - 1):
         here, nxt = edges[k], edges[k + 1]
         options = [c for c in conns.get((here, lane_idx[-1]), []) if c[0] == nxt]
@@ -486,16 +497,19 @@ def _read_road(setup: SumoSetup) -> _Road:
         to_lane, via = options[0][1], options[0][2]
         seg = 0.0
         while via:  # chain of junction-internal lanes
+            start = offsets[-1] + lane_len[-1] + seg
             seg += internal_len.get(via, 0.0)
+            path.append((start, offsets[-1] + lane_len[-1] + seg, via))
             vedge, _, vidx = via.rpartition("_")
             nexts = [c for c in conns.get((vedge, int(vidx)), []) if c[2]]
             via = nexts[0][2] if nexts else ""
         offsets.append(offsets[-1] + lane_len[-1] + seg)
         lane_idx.append(to_lane)
         lane_len.append(lanes[nxt][to_lane][1])
+        path.append((offsets[-1], offsets[-1] + lane_len[-1], f"{nxt}_{to_lane}"))
     return _Road(edges=edges, lanes=lane_idx, lane_lengths=lane_len,
                  offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
-                 additional_files=_files_of(cfg, root, "additional-files"))
+                 additional_files=_files_of(cfg, root, "additional-files"), path_lanes=path)
 
 
 # --------------------------------------------------------------------------- the plant
@@ -550,8 +564,19 @@ class SumoPlant(Plant):
         self._emergency = np.zeros(n, dtype=bool)
         self._cut_in = [""] * n
         self._collided: set[tuple[str, str]] = set()
-        self._members = set(self.ids)
         self._index = {v: i for i, v in enumerate(self.ids)}
+        self._members = frozenset(self.ids)
+        self._fast = None
+        self._lane_starts: list[float] | None = None
+        self._lane_ends: list[float] = []
+        self._lane_window: dict[tuple[int, int], list[str]] = {}
+        #: skip per-member getLeader when the path's lanes hold only the members, in order
+        self._fast_leaders = True
+        self._plain = bool(self._commanded.all()) and setup.lag_s == 0
+        self._released_any = bool(self._released.any())
+        self._lo = -setup.decel_max_mps2
+        self._hard = -setup.decel_max_mps2 - 1e-6
+        self._emergency_any = self._override_any = False
 
     # ---------------------------------------------------------------- helpers
 
@@ -790,15 +815,77 @@ class SumoPlant(Plant):
                     self._event("removal", other, detail="background vehicle removed from the "
                                 "platoon's insertion footprint")
 
+    def _getters(self, libsumo: object):
+        """The SWIG entry points behind ``libsumo.vehicle.getDistance`` etc. (the public
+        wrappers are one-line Python functions around them; calling them directly saves
+        ~0.05 us per call), falling back to the public API."""
+        if self._fast is None:
+            raw = getattr(libsumo, "_libsumo", None)
+            names = ("getDistance", "getSpeed", "setSpeed")
+            try:
+                self._fast = tuple(getattr(raw, f"vehicle_{m}") for m in names)
+            except AttributeError:
+                self._fast = tuple(getattr(libsumo.vehicle, m) for m in names)
+        return self._fast
+
+    def _path_lane_ids(self, x: np.ndarray) -> list[str]:
+        """Lanes of the platoon's path between its last member's rear and its leader."""
+        lanes = self.road.path_lanes
+        if self._lane_starts is None:
+            self._lane_starts = [a for a, _, _ in lanes]
+            self._lane_ends = [b for _, b, _ in lanes]
+        lo = float(x[-1]) - float(self.setup.lengths_m[-1])
+        hi = float(x[0])
+        key = (bisect.bisect_left(self._lane_ends, lo),
+               bisect.bisect_right(self._lane_starts, hi))
+        found = self._lane_window.get(key)
+        if found is None:
+            found = list(dict.fromkeys(lane for _, _, lane in lanes[key[0]:key[1]]))
+            if len(self._lane_window) > 64:
+                self._lane_window.clear()
+            self._lane_window[key] = found
+        return found
+
+    def _no_outsider(self, libsumo: object, x: np.ndarray) -> bool:
+        """True when the lanes of the platoon's path hold exactly the N members, in order:
+        then every member's ``getLeader`` is its predecessor and there is no cut-in, and
+        the per-member ``getLeader`` calls are skipped."""
+        if not self._fast_leaders or self.n < 2 or not (x[:-1] > x[1:]).all():
+            return False
+        if self.setup.lane_change_mode == 0:
+            # members cannot leave the path's lanes (no lane changes; teleports and removals
+            # end control), so N vehicles on these lanes are exactly the N members: count them
+            count = libsumo.lane.getLastStepVehicleNumber
+            return sum(map(count, self._path_lane_ids(x))) == self.n
+        get_ids = libsumo.lane.getLastStepVehicleIDs
+        count = 0
+        members = self._members
+        for lane in self._path_lane_ids(x):
+            on = get_ids(lane)
+            if not members.issuperset(on):
+                return False
+            count += len(on)
+        return count == self.n
+
     def _read(self, libsumo: object, first: bool = False) -> Snapshot | None:
-        """One batched read of every member (direct getters, no subscriptions)."""
+        """One batched read of every member (direct getters, no subscriptions).
+
+        The realised acceleration is not read: SUMO sets it to ``(v_new - v_old) / dt``
+        in every step (``MSVehicle::updateState``), so it is computed from the speeds
+        (bit-identical to ``getAcceleration``; read once after insertion).
+        """
         veh = libsumo.vehicle
         s = self.setup
         ids = self.ids
+        n = self.n
+        get_dist, get_speed, _ = self._getters(libsumo)
         try:
-            dist = np.array([veh.getDistance(vid) for vid in ids])
-            v = np.array([veh.getSpeed(vid) for vid in ids])
-            a = np.array([veh.getAcceleration(vid) for vid in ids])
+            dist = np.fromiter(map(get_dist, ids), float, n)
+            v = np.fromiter(map(get_speed, ids), float, n)
+            if first:
+                a = np.fromiter(map(veh.getAcceleration, ids), float, n)
+            else:
+                a = (v - self._v) / s.step_s
         except libsumo.TraCIException:  # "Vehicle 'x' is not known": arrived, removed
             known = set(veh.getIDList())
             lost = next(vid for vid in ids if vid not in known)
@@ -812,6 +899,12 @@ class SumoPlant(Plant):
         gap = np.empty(self.n)
         gap[0] = np.nan
         gap[1:] = x[:-1] - x[1:] - s.lengths_m[:-1]
+        if not first and self._no_outsider(libsumo, x):
+            # no vehicle but members on the path: each leader is the predecessor, no cut-in
+            # (getLeader's gap + minGap equals this geometric gap to 1e-6 m)
+            if any(self._cut_in):
+                self._cut_in = [""] * n
+            return self._snapshot(libsumo, x, v, a, gap, gap.copy())
         look = np.where(np.isfinite(gap[1:]), np.maximum(gap[1:], 0.0) + 50.0, 50.0).tolist()
         leads = [veh.getLeader(vid, d) for vid, d in zip(ids[1:], look, strict=True)]
         sg = np.full(self.n, np.nan)
@@ -827,6 +920,13 @@ class SumoPlant(Plant):
                     self._event("cut-in", ids[i], intruder, detail=f"{intruder} is between "
                                 f"{ids[i]} and its predecessor {ids[i - 1]}")
                 self._cut_in[i] = intruder
+        return self._snapshot(libsumo, x, v, a, gap, sg)
+
+    def _snapshot(self, libsumo: object, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                  gap: np.ndarray, sg: np.ndarray) -> Snapshot:
+        s = self.setup
+        veh = libsumo.vehicle
+        ids = self.ids
         extra = {"leader_gap_sumo_m": sg}
         if s.log_emissions:
             extra["fuel_mg_per_s"] = np.array([veh.getFuelConsumption(vid) for vid in ids])
@@ -860,6 +960,18 @@ class SumoPlant(Plant):
         u = np.asarray(policy(t, self._x.copy(), self._v.copy()), dtype=float)
         if u.shape != (self.n,):
             raise ValueError(f"policy returned shape {u.shape}, expected ({self.n},)")
+        if self._plain and not self._released_any and not np.isnan(u).any():
+            # common case: every member commanded, none released, no lag
+            target = self._v + np.clip(u, self._lo, s.accel_max_mps2) * dt
+            np.maximum(target, 0.0, out=target)
+            self._target = target
+            try:
+                deque(map(self._getters(libsumo)[2], self.ids, target.tolist()), maxlen=0)
+                sim.step()
+            except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+                raise SimulationError(f"SUMO failed at t = {t:.3f} s: {exc}"
+                                      + self._messages_suffix()) from None
+            return self._after_step(libsumo)
         want = self._commanded & ~np.isnan(u)
         u = np.clip(np.where(want, u, 0.0), -s.decel_max_mps2, s.accel_max_mps2)
         if s.lag_s > 0:
@@ -879,10 +991,10 @@ class SumoPlant(Plant):
                 veh.setSpeed(ids[i], -1.0)
                 veh.setSpeedMode(ids[i], DEFAULT_SPEED_MODE)
             self._released = ~want
-            set_speed = veh.setSpeed
+            self._released_any = bool(self._released.any())
+            set_speed = self._getters(libsumo)[2]
             if want.all():
-                for vid, tv in zip(ids, target.tolist(), strict=True):
-                    set_speed(vid, tv)
+                deque(map(set_speed, ids, target.tolist()), maxlen=0)
             else:
                 for i in np.flatnonzero(want):
                     set_speed(ids[i], float(target[i]))
@@ -890,6 +1002,9 @@ class SumoPlant(Plant):
         except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:  # unrelated classes
             raise SimulationError(f"SUMO failed at t = {t:.3f} s: {exc}"
                                   + self._messages_suffix()) from None
+        return self._after_step(libsumo)
+
+    def _after_step(self, libsumo: object) -> Snapshot | None:
         self._step_events(libsumo)
         if self.status != "ok":
             if self.status == "collision":
@@ -933,11 +1048,20 @@ class SumoPlant(Plant):
         for vid in sim.getEmergencyStoppingVehiclesIDList():
             if vid in m and not self._emergency[self._index[vid]]:
                 self._emergency[self._index[vid]] = True
+                self._emergency_any = True
                 self._event("emergency-brake", vid, detail="SUMO reports an emergency stop")
 
     def _check_speeds(self, libsumo: object, snap: Snapshot) -> None:
+        hard = snap.accel_mps2 < self._hard
+        if self._emergency_any or hard.any():
+            self._check_hard(snap, hard)
+        # a NaN target (not commanded) compares False (no warning: comparisons are quiet)
+        over = np.abs(snap.speed_mps - self._target) > SPEED_OVERRIDE_TOL_MPS
+        if self._override_any or over.any():
+            self._check_override(snap, over)
+
+    def _check_hard(self, snap: Snapshot, hard: np.ndarray) -> None:
         s = self.setup
-        hard = snap.accel_mps2 < -s.decel_max_mps2 - 1e-6
         new = hard & ~self._emergency
         if new.any():
             for i in np.flatnonzero(new):
@@ -945,8 +1069,10 @@ class SumoPlant(Plant):
                             detail=f"deceleration {-snap.accel_mps2[i]:.3f} m/s² beyond "
                             f"decel_max {s.decel_max_mps2[i]:.3f}")
         self._emergency = hard | (self._emergency & (snap.accel_mps2 < 0))
-        with np.errstate(invalid="ignore"):  # NaN target (not commanded) compares False
-            over = np.abs(snap.speed_mps - self._target) > SPEED_OVERRIDE_TOL_MPS
+        self._emergency_any = bool(self._emergency.any())
+
+    def _check_override(self, snap: Snapshot, over: np.ndarray) -> None:
+        s = self.setup
         new = over & ~self._override
         if new.any():
             for i in np.flatnonzero(new):
@@ -954,6 +1080,7 @@ class SumoPlant(Plant):
                             detail=f"commanded {self._target[i]:.4f} m/s, SUMO drove "
                             f"{snap.speed_mps[i]:.4f} m/s (speed mode {s.speed_mode})")
         self._override = over
+        self._override_any = bool(over.any())
 
     def sumo_version(self) -> tuple[int, str] | None:
         """What ``libsumo.start`` returned for this plant (record it with the run)."""
