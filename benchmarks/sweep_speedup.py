@@ -1,6 +1,6 @@
 """Speedup of a sweep of SUMO runs on 2 local workers over 1 (issue target: >= 1.8x on 2 cores).
 
-Runs the same sweep of 8 SUMO ``highway`` runs (3 protocols x seeds, N = 10, 60 s simulated)
+Runs the same sweep of 8 SUMO ``highway`` runs (3 protocols x seeds, N = 10, 180 s simulated)
 with ``--workers 1`` and ``--workers 2``, alternating, ``--rounds`` times each, into fresh
 directories; prints the median and min-max wall times and their ratio, checks that both give
 identical ``results.parquet`` (less wall times) and writes ``benchmarks/sweep_speedup.json``.
@@ -31,7 +31,7 @@ repetitions = {reps}
 [base]
 name = "speedup"
 plant = "sumo"
-duration_s = 60.0
+duration_s = 180.0
 step_s = 0.1
 [base.platoon]
 size = 10
