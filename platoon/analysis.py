@@ -483,7 +483,28 @@ def run_metrics(
     n = int(traj["vehicle"].nunique())
     if n < 2:
         raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
-    norms = _error_norms(traj, discard_s)
+    times = traj["time_s"].to_numpy(dtype=float)
+    return _assemble(
+        _error_norms(traj, discard_s), _safety(traj, events), _comfort(traj), _energy(traj),
+        n=n, duration_s=float(times.max() - times.min()), config=config, tol=tol,
+        floor_m=floor_m, discard_s=discard_s,
+    )
+
+
+def _assemble(
+    norms: pd.DataFrame,
+    safety: dict[str, Any],
+    comfort: dict[str, Any],
+    energy: dict[str, Any],
+    *,
+    n: int,
+    duration_s: float,
+    config: dict,
+    tol: float,
+    floor_m: float,
+    discard_s: float,
+) -> dict[str, Any]:
+    """The metrics dict from the per-follower norms and the safety/comfort/energy parts."""
     span = float(norms["span_s"].max()) if len(norms) else 0.0
     floor_l2 = floor_m * math.sqrt(max(span, 1e-12))
     ratio_l2 = _ratios(norms["l2_error"].to_numpy(), floor_l2)
@@ -521,7 +542,6 @@ def run_metrics(
         else None
     )
     status = config.get("status", _get(config, "run", "status"))
-    times = traj["time_s"].to_numpy(dtype=float)
     return {
         "schema": 1,
         "name": config.get("name"),
@@ -530,7 +550,7 @@ def run_metrics(
         "topology": _get(config, "controller", "topology"),
         "leader_profile": _get(config, "leader", "profile"),
         "n_vehicles": n,
-        "duration_s": float(times.max() - times.min()),
+        "duration_s": duration_s,
         "status": status,
         "string_stability": {
             "definition": (
@@ -550,10 +570,217 @@ def run_metrics(
             "max_peak_abs_error_m": _finite(np.nanmax(peaks)) if np.isfinite(peaks).any() else None,
             "growth": growth,
         },
-        "safety": _safety(traj, events),
-        "comfort": _comfort(traj),
-        "energy": _energy(traj),
+        "safety": safety,
+        "comfort": comfort,
+        "energy": energy,
     }
+
+
+class _Streamed:
+    """Running reductions of one run's trajectories, fed one Parquet row group at a time.
+
+    They reproduce :func:`_error_norms`, :func:`_safety`, :func:`_comfort` and
+    :func:`_energy` exactly (trapezoid sums carried across row groups), so the metrics of a
+    long run need memory for one row group, not for the whole record.
+    """
+
+    def __init__(self, n: int, discard_s: float) -> None:
+        self.n = n
+        self.discard_s = discard_s
+        self.t_start: float | None = None
+        self.t_end = -np.inf
+        f = n - 1
+        self.peak = np.full(f, -np.inf)
+        self.l2sum = np.zeros(f)
+        self.first_t = np.full(f, np.nan)
+        self.last_t = np.full(f, np.nan)
+        self.last_e = np.full(f, np.nan)
+        self.min_gap = (np.inf, None, None)
+        self.min_ttc = (np.inf, None, None)
+        self.overlaps = 0
+        self.first_overlap: float | None = None
+        self.max_cmd = -np.inf
+        self.sat_times = 0
+        self.times = 0
+        self.jerk_sq = 0.0
+        self.jerk_n = 0
+        self.prev_ta: tuple[float, np.ndarray] | None = None
+        self.energy: dict[str, float] = {}
+        self.prev_energy: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def add(self, df: pd.DataFrame) -> None:
+        n = self.n
+        if len(df) % n or not np.array_equal(df["vehicle"].to_numpy()[:n], np.arange(n)):
+            raise InputError("trajectories.parquet row groups are not whole steps of every "
+                             "vehicle; use run_metrics on the DataFrame")
+
+        def wide(col: str) -> np.ndarray:
+            return df[col].to_numpy(dtype=float).reshape(-1, n)
+
+        t = df["time_s"].to_numpy(dtype=float)[::n]
+        if self.t_start is None:
+            self.t_start = float(t[0])
+        self.t_end = float(t[-1])
+        e = wide("spacing_error_m")[:, 1:]
+        gap = wide("gap_m")
+        speed = wide("speed_mps")
+        # error norms, per follower over samples at t >= t0 with a finite error
+        t0 = self.t_start + self.discard_s
+        keep = (t >= t0 - 1e-12)[:, None] & np.isfinite(e)
+        for j in np.flatnonzero(keep.any(axis=0)):
+            tj, ej = t[keep[:, j]], e[keep[:, j], j]
+            self.peak[j] = max(self.peak[j], float(np.abs(ej).max()))
+            if np.isnan(self.first_t[j]):
+                self.first_t[j] = tj[0]
+            else:
+                tj, ej = np.r_[self.last_t[j], tj], np.r_[self.last_e[j], ej]
+            if tj.size > 1:
+                self.l2sum[j] += float(scipy.integrate.trapezoid(ej**2, tj))
+            self.last_t[j], self.last_e[j] = tj[-1], ej[-1]
+        # safety
+        g = gap[:, 1:]
+        if np.isfinite(g).any():
+            low = float(np.nanmin(g))
+            rows, cols = np.nonzero(g == low)
+            k = np.lexsort((rows, cols))[0]  # ties: lowest vehicle, then earliest time
+            cand = (low, int(cols[k] + 1), float(t[rows[k]]))
+            best = self.min_gap
+            if low < best[0] or (low == best[0] and cand[1:] < best[1:]):
+                self.min_gap = cand
+        closing = speed[:, 1:] - speed[:, :-1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ttc = np.where((closing > 0) & (g > 0), g / closing, np.nan)
+        if np.isfinite(ttc).any():
+            r, c = np.unravel_index(np.nanargmin(ttc), ttc.shape)
+            if ttc[r, c] < self.min_ttc[0]:
+                self.min_ttc = (float(ttc[r, c]), int(c + 1), float(t[r]))
+        over = g <= 0
+        if over.any():
+            self.overlaps += int(over.sum())
+            if self.first_overlap is None:
+                self.first_overlap = float(t[np.flatnonzero(over.any(axis=1))[0]])
+        # comfort
+        cmd = wide("command_mps2")[:, 1:]
+        if np.isfinite(cmd).any():
+            self.max_cmd = max(self.max_cmd, float(np.nanmax(np.abs(cmd))))
+        if "saturated" in df.columns:
+            sat = df["saturated"].fillna(False).to_numpy(dtype=bool).reshape(-1, n)[:, 1:]
+            self.sat_times += int(sat.any(axis=1).sum())
+        self.times += t.size
+        acc = wide("accel_mps2")[:, 1:]
+        ta, aa = t, acc
+        if self.prev_ta is not None:
+            ta, aa = np.r_[self.prev_ta[0], t], np.vstack([self.prev_ta[1], acc])
+        if ta.size > 1:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                jerk = np.diff(aa, axis=0) / np.diff(ta)[:, None]
+            jerk = jerk[np.isfinite(jerk)]
+            self.jerk_sq += float(np.sum(jerk**2))
+            self.jerk_n += int(jerk.size)
+        self.prev_ta = (float(t[-1]), acc[-1:])
+        # energy (every vehicle, trapezoid over finite samples)
+        for col in ("fuel_mg_per_s", "co2_mg_per_s"):
+            if col not in df.columns:
+                continue
+            y = wide(col)
+            total = self.energy.get(col, 0.0)
+            prev_t, prev_y = self.prev_energy.get(col, (np.full(n, np.nan), np.full(n, np.nan)))
+            for j in range(n):
+                ok = np.isfinite(y[:, j])
+                tj, yj = t[ok], y[ok, j]
+                if tj.size and not np.isnan(prev_t[j]):
+                    tj, yj = np.r_[prev_t[j], tj], np.r_[prev_y[j], yj]
+                if tj.size > 1:
+                    total += float(scipy.integrate.trapezoid(yj, tj))
+                if tj.size:
+                    prev_t[j], prev_y[j] = tj[-1], yj[-1]
+            self.energy[col] = total
+            self.prev_energy[col] = (prev_t, prev_y)
+
+    def norms(self) -> pd.DataFrame:
+        rows = []
+        for j in range(self.n - 1):
+            if np.isnan(self.first_t[j]):
+                rows.append((j + 1, np.nan, np.nan, np.nan, 0.0))
+                continue
+            span = float(self.last_t[j] - self.first_t[j])
+            l2 = math.sqrt(self.l2sum[j]) if span > 0 else 0.0
+            rms = l2 / math.sqrt(span) if span > 0 else float(self.peak[j])
+            rows.append((j + 1, float(self.peak[j]), l2, rms, span))
+        return pd.DataFrame(
+            rows, columns=["vehicle", "peak_abs_error_m", "l2_error", "rms_error_m", "span_s"]
+        )
+
+    def safety(self, events: pd.DataFrame | None) -> dict[str, Any]:
+        gap, gv, gt = self.min_gap
+        ttc, tv, tt = self.min_ttc
+        kinds = events["kind"].astype(str) if events is not None and len(events) else pd.Series([])
+        return {
+            "min_gap_m": float(gap) if gv is not None else None,
+            "min_gap_vehicle": gv,
+            "min_gap_time_s": gt,
+            "min_ttc_s": float(ttc) if tv is not None else None,
+            "min_ttc_vehicle": tv,
+            "min_ttc_time_s": tt,
+            "overlap_steps": self.overlaps,
+            "first_overlap_time_s": self.first_overlap,
+            "collisions": int((kinds == "collision").sum()),
+            "teleports": int((kinds == "teleport").sum()),
+            "events_by_kind": {str(k): int(v)
+                               for k, v in kinds.value_counts().sort_index().items()},
+        }
+
+    def comfort(self, has_saturated: bool) -> dict[str, Any]:
+        return {
+            "max_abs_command_mps2": _finite(self.max_cmd) if np.isfinite(self.max_cmd) else None,
+            "saturated_time_share": (self.sat_times / self.times
+                                     if has_saturated and self.times else None),
+            "rms_jerk_mps3": (math.sqrt(self.jerk_sq / self.jerk_n) if self.jerk_n else None),
+        }
+
+    def energies(self) -> dict[str, Any]:
+        return {"fuel_total_mg": self.energy.get("fuel_mg_per_s"),
+                "co2_total_mg": self.energy.get("co2_mg_per_s")}
+
+
+def run_metrics_from_parquet(
+    path: str | Path,
+    config: dict,
+    events: pd.DataFrame | None = None,
+    *,
+    tol: float = DEFAULT_TOL,
+    floor_m: float = DEFAULT_FLOOR_M,
+    discard_s: float = 0.0,
+) -> dict[str, Any]:
+    """:func:`run_metrics` of a ``trajectories.parquet`` written by the runner, read one row
+    group at a time (memory for one row group, whatever the run's length).
+
+    The runner writes whole steps of every vehicle per row group, time-major; a file that is
+    not laid out so is refused (:class:`~platoon.errors.InputError`): load it and use
+    :func:`run_metrics`.
+    """
+    import pyarrow.parquet as pq
+
+    pf = pq.ParquetFile(path)
+    names = set(pf.schema_arrow.names)
+    missing = [c for c in REQUIRED_COLUMNS if c not in names]
+    if missing:
+        raise InputError(f"trajectories miss column(s) {', '.join(missing)}", file=str(path))
+    n = int(_get(config, "platoon", "size", default=0) or 0)
+    if n < 2:
+        raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
+    wanted = [c for c in (*REQUIRED_COLUMNS, "saturated", "fuel_mg_per_s", "co2_mg_per_s")
+              if c in names]
+    acc = _Streamed(n, discard_s)
+    for k in range(pf.num_row_groups):
+        acc.add(pf.read_row_group(k, columns=wanted).to_pandas())
+    if acc.t_start is None:
+        raise InputError("no rows", file=str(path))
+    return _assemble(
+        acc.norms(), acc.safety(events), acc.comfort("saturated" in names), acc.energies(),
+        n=n, duration_s=acc.t_end - acc.t_start, config=config, tol=tol, floor_m=floor_m,
+        discard_s=discard_s,
+    )
 
 
 def per_vehicle_table(metrics: dict[str, Any]) -> pd.DataFrame:

@@ -208,14 +208,12 @@ def simulate(
 
 
 def _metrics(out_dir: Path, exp: Experiment, status: str) -> dict:
-    traj = pd.read_parquet(out_dir / rd.TRAJECTORIES)
+    """Metrics streamed from the written Parquet one row group at a time: memory stays
+    bounded whatever the run's length."""
+    from platoon.analysis import run_metrics_from_parquet
+
     events = pd.read_csv(out_dir / rd.EVENTS)
-    try:
-        from platoon.analysis import run_metrics
-    except ImportError:  # pragma: no cover - analysis ships with the package
-        return {}
-    cfg = to_dict(exp)
-    return run_metrics(traj, cfg, events)
+    return run_metrics_from_parquet(out_dir / rd.TRAJECTORIES, to_dict(exp), events)
 
 
 def _report(out_dir: Path) -> None:
