@@ -380,11 +380,17 @@ def _safety(traj: pd.DataFrame, events: pd.DataFrame | None) -> dict[str, Any]:
     overlap = fol[fol["gap_m"] <= 0]
     out["overlap_steps"] = int(len(overlap))
     out["first_overlap_time_s"] = float(overlap["time_s"].min()) if len(overlap) else None
-    kinds = events["kind"].astype(str) if events is not None and len(events) else pd.Series([])
-    out["collisions"] = int((kinds == "collision").sum())
-    out["teleports"] = int((kinds == "teleport").sum())
-    out["events_by_kind"] = {str(k): int(v) for k, v in kinds.value_counts().sort_index().items()}
+    out.update(_event_counts(events))
     return out
+
+
+def _event_counts(events: pd.DataFrame | None) -> dict[str, Any]:
+    kinds = events["kind"].astype(str) if events is not None and len(events) else pd.Series([])
+    return {
+        "collisions": int((kinds == "collision").sum()),
+        "teleports": int((kinds == "teleport").sum()),
+        "events_by_kind": {str(k): int(v) for k, v in kinds.value_counts().sort_index().items()},
+    }
 
 
 def _comfort(traj: pd.DataFrame) -> dict[str, Any]:
@@ -714,7 +720,6 @@ class _Streamed:
     def safety(self, events: pd.DataFrame | None) -> dict[str, Any]:
         gap, gv, gt = self.min_gap
         ttc, tv, tt = self.min_ttc
-        kinds = events["kind"].astype(str) if events is not None and len(events) else pd.Series([])
         return {
             "min_gap_m": float(gap) if gv is not None else None,
             "min_gap_vehicle": gv,
@@ -724,10 +729,7 @@ class _Streamed:
             "min_ttc_time_s": tt,
             "overlap_steps": self.overlaps,
             "first_overlap_time_s": self.first_overlap,
-            "collisions": int((kinds == "collision").sum()),
-            "teleports": int((kinds == "teleport").sum()),
-            "events_by_kind": {str(k): int(v)
-                               for k, v in kinds.value_counts().sort_index().items()},
+            **_event_counts(events),
         }
 
     def comfort(self, has_saturated: bool) -> dict[str, Any]:

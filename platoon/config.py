@@ -254,7 +254,7 @@ def load_experiment(path: str | Path, overrides: dict | None = None) -> Experime
     path = Path(path)
     data = read_toml(path)
     if overrides:
-        data = _merge(data, overrides)
+        data = merge_tables(data, overrides)
     data.setdefault("base_dir", str(path.resolve().parent))
     return experiment_from_dict(data, file=str(path))
 
@@ -266,11 +266,12 @@ def experiment_from_dict(data: dict, file: str = "<experiment>") -> Experiment:
     return resolve(exp, file)
 
 
-def _merge(base: dict, over: dict) -> dict:
+def merge_tables(base: dict, over: dict) -> dict:
+    """``over`` merged into ``base`` table by table (values of ``over`` win)."""
     out = dict(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+            out[k] = merge_tables(out[k], v)
         else:
             out[k] = v
     return out

@@ -99,6 +99,7 @@ from pathlib import Path
 from typing import Any
 
 from platoon import rundir as rd
+from platoon.config import merge_tables
 from platoon.errors import InputError
 from platoon.schema import Loader, read_toml
 
@@ -303,16 +304,6 @@ def _set_dotted(data: dict, dotted: str, value: Any) -> None:
     node[parts[-1]] = copy.deepcopy(value)
 
 
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
-        else:
-            out[k] = v
-    return out
-
-
 def _finite(value: Any) -> bool:
     if isinstance(value, float):
         return math.isfinite(value)
@@ -436,7 +427,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if "base_dir" in inline:
         raise InputError("base_dir is set by the sweep (the base file's directory)", file=file,
                          field="base.base_dir")
-    base = _merge(base, inline)
+    base = merge_tables(base, inline)
     base.setdefault("base_dir", base_dir)
 
     if spec.repetitions < 1:
