@@ -157,7 +157,10 @@ def simulate(
                 sensing.begin_step()
                 if link is not None:
                     link.begin_step(k)
-                protocol.record(t, snap.position_m + sensing.dx, snap.speed_mps + sensing.dv)
+                if sensing.active:
+                    protocol.record(t, snap.position_m + sensing.dx, snap.speed_mps + sensing.dv)
+                else:
+                    protocol.record(t, snap.position_m, snap.speed_mps)
                 first[0] = True
                 new = plant.advance(policy)
                 if k % every == 0:
@@ -171,7 +174,7 @@ def simulate(
                         position_m=snap.position_m,
                         speed_mps=snap.speed_mps,
                         accel_mps2=realised,
-                        command_mps2=raw.copy(),
+                        command_mps2=raw,  # the logger copies into its buffer
                         gap_m=gap,
                         spacing_error_m=err,
                         **snap.extra,
@@ -193,7 +196,7 @@ def simulate(
         if out_dir.is_dir() and (out_dir / rd.CONFIG).exists():
             rd.write_events(out_dir / rd.EVENTS, plant.events)
     wall = time.perf_counter() - started
-    metrics = _metrics(out_dir, exp, status)
+    metrics = _metrics(out_dir, exp)
     metrics.update(
         status=status,
         wall_time_s=wall,
@@ -207,7 +210,7 @@ def simulate(
     return RunResult(out_dir, status, metrics)
 
 
-def _metrics(out_dir: Path, exp: Experiment, status: str) -> dict:
+def _metrics(out_dir: Path, exp: Experiment) -> dict:
     """Metrics streamed from the written Parquet one row group at a time: memory stays
     bounded whatever the run's length."""
     from platoon.analysis import run_metrics_from_parquet
