@@ -119,6 +119,14 @@ def _ref_accel(k: int) -> float:
     return 2 * math.pi * FREQ_HZ * AMPLITUDE_MPS * math.cos(2 * math.pi * FREQ_HZ * k * STEP_S)
 
 
+def _pd_targets(np, k: int, x, v, n: int, dt: float) -> list[float]:
+    """Speed commands of loops b: the leader's profile acceleration, and for the followers a PD
+    law on the odometer difference (the spacing error) and the relative speed."""
+    u = np.full(n, _ref_accel(k))
+    u[1:] += 0.5 * (x[:-1] - x[1:]) + (v[:-1] - v[1:])
+    return np.maximum(v + u * dt, 0.0).tolist()
+
+
 def _loop_b(api, ids, steps: int, np, k0: int = 0) -> tuple[float, float]:
     """The minimal controlled loop: read every member's speed and position, command setSpeed,
     step.  Every member gets the leader's acceleration (feed-forward), so the platoon moves
@@ -139,10 +147,7 @@ def _loop_b(api, ids, steps: int, np, k0: int = 0) -> tuple[float, float]:
         # a trivial vectorised law that holds the formation: getDistance is the odometer
         # (0 at insertion, where every gap is the desired one), so x[i-1] - x[i] is the
         # spacing error; PD on it and on the relative speed
-        u = np.full(n, _ref_accel(k))
-        u[1:] += 0.5 * (x[:-1] - x[1:]) + (v[:-1] - v[1:])
-        target = np.maximum(v + u * dt, 0.0).tolist()
-        for vid, tv in zip(ids, target, strict=True):
+        for vid, tv in zip(ids, _pd_targets(np, k, x, v, n, dt), strict=True):
             set_speed(vid, tv)
         step()
     return time.perf_counter() - t0, time.process_time() - c0
@@ -165,10 +170,7 @@ def _loop_b_sub(api, ids, steps: int, np, k0: int = 0) -> tuple[float, float]:
         res = veh.getAllSubscriptionResults()
         v = np.array([res[vid][tc.VAR_SPEED] for vid in ids])
         x = np.array([res[vid][tc.VAR_DISTANCE] for vid in ids])
-        u = np.full(n, _ref_accel(k))
-        u[1:] += 0.5 * (x[:-1] - x[1:]) + (v[:-1] - v[1:])
-        target = np.maximum(v + u * dt, 0.0).tolist()
-        for vid, tv in zip(ids, target, strict=True):
+        for vid, tv in zip(ids, _pd_targets(np, k, x, v, n, dt), strict=True):
             set_speed(vid, tv)
         step()
     return time.perf_counter() - t0, time.process_time() - c0

@@ -294,6 +294,13 @@ def _multiple_of_step(file: str, name: str, value: float, step: float) -> None:
         )
 
 
+def _check_length(file: str, name: str, arr: tuple | None, n: int) -> None:
+    """An optional per-vehicle list must have one entry per vehicle."""
+    if arr is not None and len(arr) != n:
+        raise InputError(f"has {len(arr)} entries but the platoon has {n} vehicles",
+                         file=file, field=name)
+
+
 def validate(exp: Experiment, file: str) -> None:
     """Cross-field checks that the types alone cannot express."""
     _positive(file, "duration_s", exp.duration_s)
@@ -330,12 +337,7 @@ def validate(exp: Experiment, file: str) -> None:
     if ini.speed_mps is not None:
         per_vehicle(ini.speed_mps, n, "initial.speed_mps", file)
     for name in ("positions_m", "speeds_mps"):
-        arr = getattr(ini, name)
-        if arr is not None and len(arr) != n:
-            raise InputError(
-                f"has {len(arr)} entries but the platoon has {n} vehicles", file=file,
-                field=f"initial.{name}",
-            )
+        _check_length(file, f"initial.{name}", getattr(ini, name), n)
     if ini.positions_m is not None and np.any(np.diff(ini.positions_m) >= 0):
         raise InputError("must decrease strictly from the leader (index 0) backwards",
                          file=file, field="initial.positions_m")
@@ -360,12 +362,7 @@ def validate(exp: Experiment, file: str) -> None:
                                  field=f"{f}.limit")
             _positive(file, f"{f}.limit", op.limit)
         for name in ("omega", "phi"):
-            arr = getattr(op, name)
-            if arr is not None and len(arr) != n:
-                raise InputError(
-                    f"has {len(arr)} entries but the platoon has {n} vehicles", file=file,
-                    field=f"{f}.{name}",
-                )
+            _check_length(file, f"{f}.{name}", getattr(op, name), n)
         if op.kind == "time-varying" and op.omega_min > op.omega_max:
             raise InputError(f"omega_min {op.omega_min} > omega_max {op.omega_max}", file=file,
                              field=f"{f}.omega_min")

@@ -428,25 +428,19 @@ def write_comparison_report(
 
     peaks_uri = _figure(_plot_peaks, items, size=(7.5, 4.2))[0]
     k = len(runs)
-    fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=True)
-    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
-        _plot_errors(run, ax)
-        ax.set_title(lab, fontsize=9)
-        ax.label_outer()
-    errors_uri = _png(fig)
+    def column(plot, sharey: bool, **kw) -> str:
+        """One panel per run, stacked on shared axes."""
+        fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=sharey)
+        for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
+            plot(run, ax, **kw)
+            ax.set_title(lab, fontsize=9)
+            ax.label_outer()
+        return _png(fig)
+
+    errors_uri = column(_plot_errors, True)
     vmax = max(float(np.nanmax(np.abs(r.trajectories["spacing_error_m"]))) for r in runs) or 1.0
-    fig, axes = _subplots(k, 2.4 * k, sharex=True)
-    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
-        _plot_heatmap(run, ax, vmax=vmax)
-        ax.set_title(lab, fontsize=9)
-        ax.label_outer()
-    heat_uri = _png(fig)
-    fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=True)
-    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
-        _plot_speeds(run, ax)
-        ax.set_title(lab, fontsize=9)
-        ax.label_outer()
-    speed_uri = _png(fig)
+    heat_uri = column(_plot_heatmap, False, vmax=vmax)
+    speed_uri = column(_plot_speeds, True)
     fig, axes = _subplots(k, 2.8 * k, sharex=True, sharey=True)
     notes = []
     for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
