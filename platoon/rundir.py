@@ -93,49 +93,67 @@ def write_events(path: Path, events: Iterable[Event]) -> None:
 class TrajectoryLogger:
     """Streams one row per vehicle per logged step into ``trajectories.parquet``.
 
+    A step is copied into preallocated ``(chunk_steps, n)`` buffers; the derived columns are
+    computed for a whole chunk at once when it is flushed as a Parquet row group:
+    ``spacing_error_m = gap_m - spacing_m`` (``nan`` for the leader) and ``saturated`` =
+    the command lies outside ``[accel_min_mps2, accel_max_mps2]``.
+
     Parameters
     ----------
     path : final file name (written as a hidden temporary file until :meth:`close`).
     n : number of vehicles.
+    spacing_m : desired spacing of each vehicle behind its predecessor, shape (n,).
+    accel_min_mps2, accel_max_mps2 : the saturation limits of the commands, shape (n,).
     extra : names of plant-specific float columns (e.g. ``fuel_mg_per_s``).
     chunk_steps : steps buffered per Parquet row group.
     """
 
-    def __init__(self, path: Path, n: int, extra: Iterable[str] = (), chunk_steps: int = 0):
+    def __init__(self, path: Path, n: int, spacing_m: np.ndarray, accel_min_mps2: np.ndarray,
+                 accel_max_mps2: np.ndarray, extra: Iterable[str] = (), chunk_steps: int = 0):
         self.path = Path(path)
         self.n = n
         self.extra = tuple(extra)
+        self._spacing = np.asarray(spacing_m, float)
+        self._lo = np.asarray(accel_min_mps2, float)
+        self._hi = np.asarray(accel_max_mps2, float)
         # ~64k rows per row group: large enough for fast scans, small enough to stream.
         self.chunk = chunk_steps or max(1, 65536 // n)
         self._tmp = self.path.with_name(f".{self.path.name}.tmp")
-        self._names = COLUMNS[2:-1] + self.extra
-        self._buf = {name: np.empty((self.chunk, n)) for name in self._names}
-        self._sat = np.empty((self.chunk, n), dtype=bool)
+        shape = (self.chunk, n)
         self._time = np.empty(self.chunk)
+        self._x, self._v, self._a, self._u, self._gap = (np.empty(shape) for _ in range(5))
+        self._extra = [np.empty(shape) for _ in self.extra]
         self._vehicle = np.tile(np.arange(n, dtype=np.int32), self.chunk)
         self._k = 0
-        fields = [pa.field("time_s", pa.float64()), pa.field("vehicle", pa.int32())]
-        fields += [pa.field(c, pa.float64()) for c in COLUMNS[2:-1]]
-        fields += [pa.field("saturated", pa.bool_())]
-        fields += [pa.field(c, pa.float64()) for c in self.extra]
-        self.schema = pa.schema(fields)
+        # Non-nullable (NaN is a value, never a null): no definition levels to encode.
+        types = {"vehicle": pa.int32(), "saturated": pa.bool_()}
+        self.schema = pa.schema([pa.field(c, types.get(c, pa.float64()), nullable=False)
+                                 for c in COLUMNS + self.extra])
         # Dictionary encoding only for the vehicle index: float columns are (nearly) unique,
         # so pyarrow's default attempt to dictionary-encode them costs ~4x the write time and
         # makes larger files (falls back to plain encoding after the page limit).
         # lz4: about half zstd's encoding cost per row (0.05 vs 0.11 us measured) for files
         # 20-90 % larger; logging is in every step's budget, disk is not.
+        # Statistics (min/max per row group) for the columns readers filter on only.
         self._writer = pq.ParquetWriter(self._tmp, self.schema, compression="lz4",
-                                        use_dictionary=["vehicle"])
+                                        use_dictionary=["vehicle"],
+                                        write_statistics=["time_s", "vehicle"])
         self.rows = 0
 
-    def log(self, time_s: float, saturated: np.ndarray, **columns: np.ndarray) -> None:
-        """Buffer one step; every name of :data:`COLUMNS` (and the extras) must be given."""
+    def log(self, time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
+            accel_mps2: np.ndarray, command_mps2: np.ndarray, gap_m: np.ndarray,
+            extra: dict[str, np.ndarray] | None = None) -> None:
+        """Buffer one step (copied); ``extra`` must hold every name given at construction."""
         k = self._k
         self._time[k] = time_s
-        for name in self._names:
-            self._buf[name][k] = columns[name]
-        self._sat[k] = saturated
-        self._k += 1
+        self._x[k] = position_m
+        self._v[k] = speed_mps
+        self._a[k] = accel_mps2
+        self._u[k] = command_mps2
+        self._gap[k] = gap_m
+        for name, buf in zip(self.extra, self._extra, strict=True):
+            buf[k] = extra[name]
+        self._k = k + 1
         if self._k == self.chunk:
             self._flush()
 
@@ -143,13 +161,14 @@ class TrajectoryLogger:
         k = self._k
         if k == 0:
             return
-        arrays = [
-            pa.array(np.repeat(self._time[:k], self.n)),
-            pa.array(self._vehicle[: k * self.n]),
-        ]
-        arrays += [pa.array(self._buf[c][:k].ravel()) for c in COLUMNS[2:-1]]
-        arrays += [pa.array(self._sat[:k].ravel())]
-        arrays += [pa.array(self._buf[c][:k].ravel()) for c in self.extra]
+        u = self._u[:k]
+        err = self._gap[:k] - self._spacing
+        err[:, 0] = np.nan
+        columns = (self._x[:k], self._v[:k], self._a[:k], u, self._gap[:k], err,
+                   (u < self._lo) | (u > self._hi), *(b[:k] for b in self._extra))
+        arrays = [pa.array(np.repeat(self._time[:k], self.n)),
+                  pa.array(self._vehicle[: k * self.n])]
+        arrays += [pa.array(c.ravel()) for c in columns]
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
         self.rows += k * self.n
         self._k = 0

@@ -103,6 +103,7 @@ def simulate(
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     n = exp.n
+    nan_row = np.full(n, np.nan)
     lo = -np.asarray(exp.platoon.decel_max_mps2, float)
     hi = np.asarray(exp.platoon.accel_max_mps2, float)
     spacing = np.asarray(exp.platoon.spacing_m, float)
@@ -126,25 +127,29 @@ def simulate(
                     shutil.rmtree(out_dir, ignore_errors=True)
                 raise
             rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
-            extra = tuple(snap.extra)
-            logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, extra)
+            logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
+                                         extra=tuple(snap.extra))
             raw = np.zeros(n)
             first = [True]
+            noisy = sensing.active
 
             def policy(t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
                 v_leader = v[0]
-                if sensing.active:
+                if noisy:
                     x = x + sensing.dx
                     v = v + sensing.dv
-                u = protocol.accel(t, x, v, link=link)
+                a = protocol.accel(t, x, v, link=link)
                 u0 = lead_cmd(t, v_leader)
                 if first[0]:
+                    # the command of the step as the protocol gave it (logged; the logger
+                    # flags it saturated when outside [lo, hi])
                     first[0] = False
-                    raw[:] = u
+                    np.copyto(raw, a)
                     raw[0] = u0
                     if link is not None:
                         link.end_evaluation()
-                u = np.clip(u, lo, hi)
+                u = np.maximum(a, lo)
+                np.minimum(u, hi, out=u)
                 u[0] = u0
                 return u
 
@@ -154,31 +159,19 @@ def simulate(
                     hook(k, snap)
                 t = snap.time_s
                 step_start[0] = t
-                sensing.begin_step()
-                if link is not None:
-                    link.begin_step(k)
-                if sensing.active:
+                if noisy:
+                    sensing.begin_step()
                     protocol.record(t, snap.position_m + sensing.dx, snap.speed_mps + sensing.dv)
                 else:
                     protocol.record(t, snap.position_m, snap.speed_mps)
+                if link is not None:
+                    link.begin_step(k)
                 first[0] = True
                 new = plant.advance(policy)
                 if k % every == 0:
-                    gap = snap.gap_m
-                    err = gap - spacing
-                    err[0] = np.nan
-                    realised = new.accel_mps2 if new is not None else np.full(n, np.nan)
-                    logger.log(
-                        t,
-                        (raw < lo) | (raw > hi),
-                        position_m=snap.position_m,
-                        speed_mps=snap.speed_mps,
-                        accel_mps2=realised,
-                        command_mps2=raw,  # the logger copies into its buffer
-                        gap_m=gap,
-                        spacing_error_m=err,
-                        **snap.extra,
-                    )
+                    logger.log(t, snap.position_m, snap.speed_mps,
+                               new.accel_mps2 if new is not None else nan_row, raw,
+                               snap.gap_m, snap.extra)
                 if bar is not None:
                     bar.update(1)
                 if new is None:

@@ -90,9 +90,10 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -515,6 +516,16 @@ def _read_road(setup: SumoSetup) -> _Road:
 # --------------------------------------------------------------------------- the plant
 
 
+class _StepAPI(NamedTuple):
+    """The libsumo calls of every step (see :meth:`SumoPlant._api`)."""
+
+    distance: Callable[[str], float]
+    speed: Callable[[str], float]
+    set_speed: Callable[[str, float], None]
+    lane_count: Callable[[str], int]
+    step: Callable[[float], None]
+
+
 def _fmt(x: float) -> str:
     return repr(float(x))
 
@@ -563,18 +574,22 @@ class SumoPlant(Plant):
         self._override = np.zeros(n, dtype=bool)
         self._emergency = np.zeros(n, dtype=bool)
         self._cut_in = [""] * n
+        self._cut_in_any = False
         self._collided: set[tuple[str, str]] = set()
         self._index = {v: i for i, v in enumerate(self.ids)}
         self._members = frozenset(self.ids)
-        self._fast = None
+        self._fast: _StepAPI | None = None
         self._lane_starts: list[float] | None = None
         self._lane_ends: list[float] = []
         self._lane_window: dict[tuple[int, int], list[str]] = {}
         #: skip per-member getLeader when the path's lanes hold only the members, in order
         self._fast_leaders = True
-        self._plain = bool(self._commanded.all()) and setup.lag_s == 0
+        self._commanded_all = bool(self._commanded.all())
         self._released_any = bool(self._released.any())
+        self._alpha = math.exp(-setup.step_s / setup.lag_s) if setup.lag_s > 0 else None
+        self._t = 0.0  # time of the last reading, s since control start (unrounded)
         self._lo = -setup.decel_max_mps2
+        self._hi = setup.accel_max_mps2
         self._hard = -setup.decel_max_mps2 - 1e-6
         self._emergency_any = self._override_any = False
 
@@ -815,17 +830,22 @@ class SumoPlant(Plant):
                     self._event("removal", other, detail="background vehicle removed from the "
                                 "platoon's insertion footprint")
 
-    def _getters(self, libsumo: object):
-        """The SWIG entry points behind ``libsumo.vehicle.getDistance`` etc. (the public
-        wrappers are one-line Python functions around them; calling them directly saves
-        ~0.05 us per call), falling back to the public API."""
+    def _api(self, libsumo: object) -> _StepAPI:
+        """The SWIG entry points behind the per-step calls (``libsumo.vehicle.getDistance``
+        etc. are one-line Python wrappers around them, and ``simulation.step`` also runs
+        TraCI's step listeners, which this plant does not use; calling them directly saves
+        ~0.05-0.2 us per call), falling back to the public API."""
         if self._fast is None:
             raw = getattr(libsumo, "_libsumo", None)
-            names = ("getDistance", "getSpeed", "setSpeed")
             try:
-                self._fast = tuple(getattr(raw, f"vehicle_{m}") for m in names)
+                self._fast = _StepAPI(raw.vehicle_getDistance, raw.vehicle_getSpeed,
+                                      raw.vehicle_setSpeed, raw.lane_getLastStepVehicleNumber,
+                                      raw.simulation_step)
             except AttributeError:
-                self._fast = tuple(getattr(libsumo.vehicle, m) for m in names)
+                veh = libsumo.vehicle
+                self._fast = _StepAPI(veh.getDistance, veh.getSpeed, veh.setSpeed,
+                                      libsumo.lane.getLastStepVehicleNumber,
+                                      libsumo.simulation.step)
         return self._fast
 
     def _path_lane_ids(self, x: np.ndarray) -> list[str]:
@@ -855,7 +875,7 @@ class SumoPlant(Plant):
         if self.setup.lane_change_mode == 0:
             # members cannot leave the path's lanes (no lane changes; teleports and removals
             # end control), so N vehicles on these lanes are exactly the N members: count them
-            count = libsumo.lane.getLastStepVehicleNumber
+            count = self._api(libsumo).lane_count
             return sum(map(count, self._path_lane_ids(x))) == self.n
         get_ids = libsumo.lane.getLastStepVehicleIDs
         count = 0
@@ -878,10 +898,10 @@ class SumoPlant(Plant):
         s = self.setup
         ids = self.ids
         n = self.n
-        get_dist, get_speed, _ = self._getters(libsumo)
+        api = self._api(libsumo)
         try:
-            dist = np.fromiter(map(get_dist, ids), float, n)
-            v = np.fromiter(map(get_speed, ids), float, n)
+            dist = np.fromiter(map(api.distance, ids), float, n)
+            v = np.fromiter(map(api.speed, ids), float, n)
             if first:
                 a = np.fromiter(map(veh.getAcceleration, ids), float, n)
             else:
@@ -891,7 +911,7 @@ class SumoPlant(Plant):
             lost = next(vid for vid in ids if vid not in known)
             self._lose(lost, "no longer in the simulation")
             return None
-        if np.any(dist == SUMO_INVALID):  # off the road (e.g. while teleporting)
+        if (dist == SUMO_INVALID).any():  # off the road (e.g. while teleporting)
             self._lose(ids[int(np.argmax(dist == SUMO_INVALID))], "not on the road")
             return None
         x = self._base + dist
@@ -902,8 +922,9 @@ class SumoPlant(Plant):
         if not first and self._no_outsider(libsumo, x):
             # no vehicle but members on the path: each leader is the predecessor, no cut-in
             # (getLeader's gap + minGap equals this geometric gap to 1e-6 m)
-            if any(self._cut_in):
+            if self._cut_in_any:
                 self._cut_in = [""] * n
+                self._cut_in_any = False
             return self._snapshot(libsumo, x, v, a, gap, gap.copy())
         look = np.where(np.isfinite(gap[1:]), np.maximum(gap[1:], 0.0) + 50.0, 50.0).tolist()
         leads = [veh.getLeader(vid, d) for vid, d in zip(ids[1:], look, strict=True)]
@@ -920,6 +941,7 @@ class SumoPlant(Plant):
                     self._event("cut-in", ids[i], intruder, detail=f"{intruder} is between "
                                 f"{ids[i]} and its predecessor {ids[i - 1]}")
                 self._cut_in[i] = intruder
+        self._cut_in_any = any(self._cut_in)
         return self._snapshot(libsumo, x, v, a, gap, sg)
 
     def _snapshot(self, libsumo: object, x: np.ndarray, v: np.ndarray, a: np.ndarray,
@@ -931,9 +953,10 @@ class SumoPlant(Plant):
         if s.log_emissions:
             extra["fuel_mg_per_s"] = np.array([veh.getFuelConsumption(vid) for vid in ids])
             extra["co2_mg_per_s"] = np.array([veh.getCO2Emission(vid) for vid in ids])
-        t = float(libsumo.simulation.getTime()) - self._t0
-        return Snapshot(time_s=round(t, 9), position_m=x.copy(), speed_mps=v.copy(),
-                        accel_mps2=a.copy(), gap_m=gap, extra=extra)
+        # x, v, a and gap are new arrays every step and never written to afterwards
+        self._t = t = float(libsumo.simulation.getTime()) - self._t0
+        return Snapshot(time_s=round(t, 9), position_m=x, speed_mps=v, accel_mps2=a,
+                        gap_m=gap, extra=extra)
 
     def _lose(self, vid: str, why: str) -> None:
         if self.status == "ok":
@@ -953,56 +976,52 @@ class SumoPlant(Plant):
             raise SimulationError("advance() needs a started, open SumoPlant")
         if self.status != "ok":
             return None
-        s = self.setup
-        sim, veh = libsumo.simulation, libsumo.vehicle
-        dt = s.step_s
-        t = float(sim.getTime()) - self._t0
+        t = self._t
         u = np.asarray(policy(t, self._x.copy(), self._v.copy()), dtype=float)
         if u.shape != (self.n,):
             raise ValueError(f"policy returned shape {u.shape}, expected ({self.n},)")
-        if self._plain and not self._released_any and not np.isnan(u).any():
-            # common case: every member commanded, none released, no lag
-            target = self._v + np.clip(u, self._lo, s.accel_max_mps2) * dt
-            np.maximum(target, 0.0, out=target)
-            self._target = target
-            try:
-                deque(map(self._getters(libsumo)[2], self.ids, target.tolist()), maxlen=0)
-                sim.step()
-            except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
-                raise SimulationError(f"SUMO failed at t = {t:.3f} s: {exc}"
-                                      + self._messages_suffix()) from None
-            return self._after_step(libsumo)
-        want = self._commanded & ~np.isnan(u)
-        u = np.clip(np.where(want, u, 0.0), -s.decel_max_mps2, s.accel_max_mps2)
-        if s.lag_s > 0:
-            alpha = math.exp(-dt / s.lag_s)
-            self._lag_a = np.where(want, alpha * self._lag_a + (1 - alpha) * u, self._a)
-            u = self._lag_a
-        target = np.maximum(self._v + u * dt, 0.0)
-        target[~want] = np.nan
+        u = np.maximum(u, self._lo)  # NaN stays NaN
+        np.minimum(u, self._hi, out=u)
+        # "partial": some member is (or was) not commanded; the common case skips the masks
+        partial = self._released_any or not self._commanded_all or bool(np.isnan(u).any())
+        if partial:
+            want = self._commanded & ~np.isnan(u)
+            u[~want] = 0.0
+        if self._alpha is not None:  # first-order actuator lag, exact for a held command
+            lagged = self._alpha * self._lag_a + (1 - self._alpha) * u
+            self._lag_a = u = np.where(want, lagged, self._a) if partial else lagged
+        target = self._v + u * self.step_s
+        np.maximum(target, 0.0, out=target)
+        if partial:
+            target[~want] = np.nan  # not commanded (no override check either)
         self._target = target
+        api = self._api(libsumo)
         try:
-            ids = self.ids
-            for i in np.flatnonzero(want & self._released):
-                veh.setSpeedMode(ids[i], s.speed_mode)  # back under our control
-            for i in np.flatnonzero(~want & ~self._released):
-                # hand over to SUMO's car following with SUMO's own safety checks (in mode 0
-                # Krauss ignores the speed limit: measured 40.8 m/s on a 33.33 m/s road)
-                veh.setSpeed(ids[i], -1.0)
-                veh.setSpeedMode(ids[i], DEFAULT_SPEED_MODE)
-            self._released = ~want
-            self._released_any = bool(self._released.any())
-            set_speed = self._getters(libsumo)[2]
-            if want.all():
-                deque(map(set_speed, ids, target.tolist()), maxlen=0)
+            if partial:
+                self._hand_over(libsumo, want)
+                on = np.flatnonzero(want)
+                deque(map(api.set_speed, [self.ids[i] for i in on], target[on].tolist()),
+                      maxlen=0)
             else:
-                for i in np.flatnonzero(want):
-                    set_speed(ids[i], float(target[i]))
-            sim.step()
+                deque(map(api.set_speed, self.ids, target.tolist()), maxlen=0)
+            api.step(0.0)
         except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:  # unrelated classes
             raise SimulationError(f"SUMO failed at t = {t:.3f} s: {exc}"
                                   + self._messages_suffix()) from None
         return self._after_step(libsumo)
+
+    def _hand_over(self, libsumo: object, want: np.ndarray) -> None:
+        """Release the members that are no longer commanded to SUMO, take back the others."""
+        veh, ids, mode = libsumo.vehicle, self.ids, self.setup.speed_mode
+        for i in np.flatnonzero(want & self._released):
+            veh.setSpeedMode(ids[i], mode)  # back under our control
+        for i in np.flatnonzero(~want & ~self._released):
+            # hand over to SUMO's car following with SUMO's own safety checks (in mode 0
+            # Krauss ignores the speed limit: measured 40.8 m/s on a 33.33 m/s road)
+            veh.setSpeed(ids[i], -1.0)
+            veh.setSpeedMode(ids[i], DEFAULT_SPEED_MODE)
+        self._released = ~want
+        self._released_any = bool(self._released.any())
 
     def _after_step(self, libsumo: object) -> Snapshot | None:
         self._step_events(libsumo)
