@@ -51,8 +51,10 @@ where the leader found is the predecessor (NaN otherwise); it equals the geometr
 1e-6 m for same-lane consecutive members, across edges and junctions.
 
 To keep the per-step cost near libsumo's own, the N ``getLeader`` calls are made only when a
-vehicle other than the members is on the lanes under the platoon (counted with one
-``lane.getLastStepVehicleIDs`` per lane, 1-3 lanes): when the lanes hold exactly the members,
+vehicle other than the members is on the lanes under the platoon (none when the simulation
+holds only the members, ``vehicle.getIDCount() == N``; else counted with one
+``lane.getLastStepVehicleNumber``, or ``getLastStepVehicleIDs`` when members may change
+lanes, per lane, 1-3 lanes): when the lanes hold exactly the members,
 in order, every member's leader is its predecessor at the geometric gap, there is no cut-in,
 and ``leader_gap_sumo_m`` is that geometric gap (measured identical to 1.8e-12 m).
 
@@ -523,6 +525,7 @@ class _StepAPI(NamedTuple):
     speed: Callable[[str], float]
     set_speed: Callable[[str, float], None]
     lane_count: Callable[[str], int]
+    vehicle_count: Callable[[], int]
     step: Callable[[float], None]
 
 
@@ -840,12 +843,12 @@ class SumoPlant(Plant):
             try:
                 self._fast = _StepAPI(raw.vehicle_getDistance, raw.vehicle_getSpeed,
                                       raw.vehicle_setSpeed, raw.lane_getLastStepVehicleNumber,
-                                      raw.simulation_step)
+                                      raw.vehicle_getIDCount, raw.simulation_step)
             except AttributeError:
                 veh = libsumo.vehicle
                 self._fast = _StepAPI(veh.getDistance, veh.getSpeed, veh.setSpeed,
                                       libsumo.lane.getLastStepVehicleNumber,
-                                      libsumo.simulation.step)
+                                      veh.getIDCount, libsumo.simulation.step)
         return self._fast
 
     def _path_lane_ids(self, x: np.ndarray) -> list[str]:
@@ -874,9 +877,12 @@ class SumoPlant(Plant):
             return False
         if self.setup.lane_change_mode == 0:
             # members cannot leave the path's lanes (no lane changes; teleports and removals
-            # end control), so N vehicles on these lanes are exactly the N members: count them
-            count = self._api(libsumo).lane_count
-            return sum(map(count, self._path_lane_ids(x))) == self.n
+            # end control), so N vehicles in the whole simulation, or else on these lanes,
+            # are exactly the N members
+            api = self._api(libsumo)
+            if api.vehicle_count() == self.n:
+                return True
+            return sum(map(api.lane_count, self._path_lane_ids(x))) == self.n
         get_ids = libsumo.lane.getLastStepVehicleIDs
         count = 0
         members = self._members
