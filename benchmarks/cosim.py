@@ -14,6 +14,7 @@ prints one JSON line.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import os
@@ -176,6 +177,40 @@ def _loop_b_sub(api, ids, steps: int, np, k0: int = 0) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
+def _replay_flushes(rundir, exp, path: Path, flushes: list) -> list:
+    """Steady-state flushes for a run too short to have any: log the run's own rows again
+    (cycled) into a fresh logger for three row groups; its flushes after the first."""
+    import numpy as np
+    import pandas as pd
+
+    df = pd.read_parquet(path)
+    n = exp.n
+    steps = len(df) // n
+    col = {c: df[c].to_numpy().reshape(steps, n) for c in df.columns}
+    extra = tuple(c for c in df.columns if c not in rundir.COLUMNS)
+    p = exp.platoon
+    lo, hi = -np.asarray(p.decel_max_mps2, float), np.asarray(p.accel_max_mps2, float)
+    target = path.with_name("replay.parquet")
+    first = len(flushes)
+    if "spacing_m" in inspect.signature(rundir.TrajectoryLogger).parameters:
+        logger = rundir.TrajectoryLogger(target, n, np.asarray(p.spacing_m, float), lo, hi,
+                                         extra=extra)
+        for k in range(3 * logger.chunk):
+            j = k % steps
+            logger.log(col["time_s"][j, 0], col["position_m"][j], col["speed_mps"][j],
+                       col["accel_mps2"][j], col["command_mps2"][j], col["gap_m"][j],
+                       {c: col[c][j] for c in extra})
+    else:  # a tree from before 2026-12-15 (--compare): the logger took every column
+        logger = rundir.TrajectoryLogger(target, n, extra)
+        names = [c for c in df.columns if c not in ("time_s", "vehicle", "saturated")]
+        for k in range(3 * logger.chunk):
+            j = k % steps
+            logger.log(col["time_s"][j, 0], col["saturated"][j],
+                       **{c: col[c][j] for c in names})
+    logger.close()
+    return [f for f in flushes[first:] if f[4] > 0 and f[3] == logger.chunk * n]
+
+
 def worker(case: str, n: int, steps: int, warm: int) -> dict:
     import numpy as np
 
@@ -226,15 +261,21 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
         # of the step, and at N = 1e5 they take minutes: skipped in the timing cases only
         platoon.runner._metrics = lambda *args, **kw: {}
         # Parquet row groups are flushed every ~65536 rows (every 655 steps at N = 100), so a
-        # short window may hold no flush: time every flush and amortise it per row instead
-        flushes: list[tuple[float, float, float, int]] = []
+        # short window may hold no flush: time every flush and amortise it per row instead.
+        # A logger's first flush also initialises the Parquet writer (measured ~2x the
+        # per-row cost of later ones): that is start-up, like loading SUMO, so the per-row
+        # cost is taken from full row groups after the first (replayed if the run has none).
+        flushes: list[tuple[float, float, float, int, int]] = []
         flush = rundir.TrajectoryLogger._flush
 
         def timed_flush(self):
             rows = self._k * self.n
+            index = getattr(self, "_bench_flushes", 0)
+            self._bench_flushes = index + 1
             t0, c0 = time.perf_counter(), time.process_time()
             flush(self)
-            flushes.append((t0, time.perf_counter() - t0, time.process_time() - c0, rows))
+            flushes.append((t0, time.perf_counter() - t0, time.process_time() - c0, rows,
+                            index))
 
         rundir.TrajectoryLogger._flush = timed_flush
 
@@ -254,12 +295,17 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
         wall = stamps[warm + steps][0] - stamps[warm][0]
         cpu = stamps[warm + steps][1] - stamps[warm][1]
         inside = [f for f in flushes if stamps[warm][0] <= f[0] < stamps[warm + steps][0]]
-        big = max(f[3] for f in flushes)  # the per-row cost of the largest flushes (small
-        full = [f for f in flushes if f[3] == big]  # final flushes overstate it)
-        per_row_wall = sum(f[1] for f in full) / sum(f[3] for f in full)
-        per_row_cpu = sum(f[2] for f in full) / sum(f[3] for f in full)
+        chunk = max(1, 65536 // n)  # TrajectoryLogger's rows per group
+        steady = [f for f in flushes if f[3] == chunk * n and f[4] > 0]
+        out["flush_source"] = "run"
+        if not steady:
+            steady = _replay_flushes(rundir, exp, tmp / "run" / rundir.TRAJECTORIES, flushes)
+            out["flush_source"] = "replay"
+        per_row_wall = sum(f[1] for f in steady) / sum(f[3] for f in steady)
+        per_row_cpu = sum(f[2] for f in steady) / sum(f[3] for f in steady)
         out["flush_us_per_row"] = per_row_wall * 1e6
-        out["flush_rows"] = big
+        out["flush_cpu_us_per_row"] = per_row_cpu * 1e6
+        out["first_flush_us_per_row"] = flushes[0][1] / max(flushes[0][3], 1) * 1e6
         out["flushes_in_window"] = len(inside)
         wall += -sum(f[1] for f in inside) + per_row_wall * steps * n
         cpu += -sum(f[2] for f in inside) + per_row_cpu * steps * n

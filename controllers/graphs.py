@@ -121,7 +121,7 @@ class Graph:
         object.__setattr__(self, "adjacency", matrix)
         object.__setattr__(self, "name", name)
 
-    @property
+    @cached_property
     def n(self) -> int:
         """Number of vehicles ``N``."""
         return int(self.adjacency.shape[0])

@@ -111,7 +111,7 @@ def _laplacian_apply(graph: Graph, z: FloatArray, nbr: FloatArray | None, who: s
         lap = graph.laplacian
         if _csr_matvec is None:
             return lap @ z
-        n = lap.shape[0]
+        n = graph.n
         out = np.zeros(n)
         _csr_matvec(n, n, lap.indptr, lap.indices, lap.data, np.ascontiguousarray(z), out)
         return out
