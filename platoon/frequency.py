@@ -50,6 +50,8 @@ import scipy.sparse
 
 from platoon.errors import InputError
 
+ArrayOrSparse = np.ndarray | scipy.sparse.sparray
+
 #: Topologies :func:`analytic_gamma` can build (``"absolute"``: every follower to the leader,
 #: i.e. undelayed absolute / GPS feedback relative to the leader's state).
 TOPOLOGIES = ("predecessor", "bidirectional", "leader-predecessor", "lookahead", "absolute")
@@ -63,8 +65,8 @@ DEFAULT_DISCARD_FRACTION = 0.1
 
 def _local_laplacian(
     topology: str, n: int, lookahead: int = 2, leader_weight: float = 1.0
-) -> np.ndarray:
-    """Dense ``(n, n)`` Laplacian, row 0 (leader) zero; same conventions as ``controllers``."""
+) -> scipy.sparse.csr_array:
+    """Sparse ``(n, n)`` Laplacian, row 0 (leader) zero; same conventions as ``controllers``."""
     rows: list[int] = []
     cols: list[int] = []
     weights: list[float] = []
@@ -89,14 +91,14 @@ def _local_laplacian(
             rows.append(i)
             cols.append(j)
             weights.append(w)
-    adj = scipy.sparse.csr_matrix((weights, (rows, cols)), shape=(n, n))  # duplicates summed
-    deg = scipy.sparse.diags(np.asarray(adj.sum(axis=1)).ravel())
-    return (deg - adj).toarray()
+    adj = scipy.sparse.csr_array((weights, (rows, cols)), shape=(n, n))  # duplicates summed
+    deg = scipy.sparse.diags_array(np.asarray(adj.sum(axis=1)).ravel())
+    return scipy.sparse.csr_array(deg - adj)
 
 
 def _controllers_laplacian(
     topology: str, n: int, lookahead: int, leader_weight: float
-) -> np.ndarray | None:
+) -> scipy.sparse.csr_array | None:
     """The ``controllers`` package's Laplacian, when that package provides it with shape (n, n)."""
     try:
         import controllers
@@ -111,13 +113,12 @@ def _controllers_laplacian(
         }
         if topology not in builders:
             return None
-        lap = builders[topology]().laplacian  # type: ignore[attr-defined]
-        dense = lap.toarray() if scipy.sparse.issparse(lap) else np.asarray(lap, dtype=float)
+        lap = scipy.sparse.csr_array(builders[topology]().laplacian)  # type: ignore[attr-defined]
     except Exception:
         return None
-    if dense.shape != (n, n) or np.any(dense[0] != 0):
+    if lap.shape != (n, n) or np.any(lap[[0], :].toarray() != 0):
         return None
-    return dense
+    return lap
 
 
 def laplacian(
@@ -154,16 +155,30 @@ def laplacian(
     -------
     ndarray, shape (n, n)
     """
+    return _sparse_laplacian(topology, n, lookahead=lookahead, leader_weight=leader_weight,
+                             edges=edges).toarray()
+
+
+def _sparse_laplacian(
+    topology: str,
+    n: int,
+    *,
+    lookahead: int = 2,
+    leader_weight: float = 1.0,
+    edges: list | None = None,
+) -> scipy.sparse.csr_array:
+    """:func:`laplacian` as a CSR array (what :func:`analytic_gamma` works with)."""
     if n < 2:
         raise InputError(f"a platoon needs at least 2 vehicles, got n={n}", field="n")
     if topology == "custom":
         if not edges:
             raise InputError("topology 'custom' needs edges [[i, j, weight], ...]", field="edges")
-        lap = np.zeros((n, n))
+        rows, cols, vals = [], [], []
         for i, j, w in edges:
-            lap[int(i), int(j)] -= float(w)
-            lap[int(i), int(i)] += float(w)
-        return lap
+            rows += [int(i), int(i)]
+            cols += [int(j), int(i)]
+            vals += [-float(w), float(w)]
+        return scipy.sparse.csr_array((vals, (rows, cols)), shape=(n, n))  # duplicates summed
     if topology not in TOPOLOGIES:
         raise InputError(
             f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}", field="topology"
@@ -175,9 +190,10 @@ def laplacian(
 
 
 def protocol_matrices(
-    protocol: str, l1: np.ndarray, l2: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    r"""Speed and position feedback matrices :math:`(A, B)` of :math:`u = -A v - B x`.
+    protocol: str, l1: ArrayOrSparse, l2: ArrayOrSparse
+) -> tuple[ArrayOrSparse, ArrayOrSparse]:
+    r"""Speed and position feedback matrices :math:`(A, B)` of :math:`u = -A v - B x`
+    (dense or sparse, as the Laplacians given).
 
     Compositional and naive serial: :math:`A = L_1 + L_2`, :math:`B = L_2 L_1`; conventional:
     :math:`A = L_2` (velocity operator), :math:`B = L_1` (position operator).
@@ -192,11 +208,24 @@ def protocol_matrices(
     )
 
 
-def closed_loop_response(a: np.ndarray, b: np.ndarray, omega: np.ndarray) -> np.ndarray:
+#: Largest batched dense system :func:`closed_loop_response` builds (complex entries,
+#: ``len(omega) * (n - 1)**2``; 2**22 = 64 MiB); larger platoons are solved sparse, one
+#: frequency at a time (a platoon of 1000 on 4000 frequencies would need 60 GiB dense).
+DENSE_SOLVE_MAX_ENTRIES = 2**22
+
+
+def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) -> np.ndarray:
     r"""Position transfers :math:`X_i(j\omega)/X_0(j\omega)` of :math:`\ddot x = -A\dot x - Bx`.
 
     Solves :math:`(s^2 I + s A_{ff} + B_{ff}) X_f = -(s A_{f0} + B_{f0})` for every
-    :math:`s = j\omega` (batched ``numpy.linalg.solve``).
+    :math:`s = j\omega`: batched ``numpy.linalg.solve`` for small systems, a sparse LU
+    (``scipy.sparse.linalg.spsolve``) per frequency when the batch would exceed
+    :data:`DENSE_SOLVE_MAX_ENTRIES` (cost O(E) per frequency on a path-like graph).
+
+    Parameters
+    ----------
+    a, b : ndarray or sparse array, shape (n, n)
+    omega : array_like, rad/s
 
     Returns
     -------
@@ -205,12 +234,31 @@ def closed_loop_response(a: np.ndarray, b: np.ndarray, omega: np.ndarray) -> np.
     """
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
     n = a.shape[0]
-    s = 1j * omega[:, None, None]
-    eye = np.eye(n - 1)
-    m = s**2 * eye + s * a[1:, 1:] + b[1:, 1:]
-    rhs = -(s[:, :, 0] * a[1:, 0] + b[1:, 0])
-    xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0]
-    return np.vstack([np.ones((1, omega.size), dtype=complex), xf.T])
+    lead = np.ones((1, omega.size), dtype=complex)
+    if omega.size * (n - 1) ** 2 <= DENSE_SOLVE_MAX_ENTRIES:
+        a, b = _dense(a), _dense(b)
+        s = 1j * omega[:, None, None]
+        eye = np.eye(n - 1)
+        m = s**2 * eye + s * a[1:, 1:] + b[1:, 1:]
+        rhs = -(s[:, :, 0] * a[1:, 0] + b[1:, 0])
+        xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0]
+        return np.vstack([lead, xf.T])
+    import scipy.sparse.linalg
+
+    a, b = scipy.sparse.csc_array(a), scipy.sparse.csc_array(b)
+    aff, bff = a[1:, 1:], b[1:, 1:]
+    af0, bf0 = a[1:, [0]].toarray().ravel(), b[1:, [0]].toarray().ravel()
+    eye = scipy.sparse.identity(n - 1, format="csc")
+    xf = np.empty((n - 1, omega.size), dtype=complex)
+    for k, w in enumerate(omega):
+        s = 1j * w
+        m = scipy.sparse.csc_array(s * s * eye + s * aff + bff)
+        xf[:, k] = scipy.sparse.linalg.spsolve(m, -(s * af0 + bf0))
+    return np.vstack([lead, xf])
+
+
+def _dense(m: ArrayOrSparse) -> np.ndarray:
+    return m.toarray() if scipy.sparse.issparse(m) else np.asarray(m, dtype=float)
 
 
 def analytic_gamma(
@@ -264,16 +312,17 @@ def analytic_gamma(
         (vehicle 1 has no error ahead of it; :math:`E_1/X_0 = 1 - X_1/X_0`).
     """
     if laplacians is not None:
-        lap1, lap2 = (np.asarray(m, dtype=float) for m in laplacians)
+        lap1, lap2 = (scipy.sparse.csr_array(m, dtype=float) for m in laplacians)
         if lap1.shape != (n, n) or lap2.shape != (n, n):
             raise InputError(f"laplacians must both have shape ({n}, {n})", field="laplacians")
     else:
         kw = {"lookahead": lookahead, "leader_weight": leader_weight, "edges": edges}
-        lap1 = laplacian(L1_topology or topology, n, **kw)
-        lap2 = laplacian(L2_topology or topology, n, **kw)
+        lap1 = _sparse_laplacian(L1_topology or topology, n, **kw)
+        lap2 = _sparse_laplacian(L2_topology or topology, n, **kw)
     a, b = protocol_matrices(protocol, L1_gain * lap1, L2_gain * lap2)
     x = closed_loop_response(a, b, omega)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # an amplifying string overflows far down a long platoon: those entries are inf / nan
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if signal == "speed_mps":
             return x[1:] / x[:-1]
         if signal == "spacing_error_m":

@@ -93,7 +93,8 @@ def test_local_laplacians_follow_controllers_conventions(lti):
     from platoon.frequency import _local_laplacian
 
     for topology in ("predecessor", "bidirectional", "leader-predecessor", "lookahead"):
-        np.testing.assert_array_equal(_local_laplacian(topology, 7), laplacian(topology, 7))
+        local = _local_laplacian(topology, 7).toarray()
+        np.testing.assert_array_equal(local, laplacian(topology, 7))
 
 
 def test_custom_edges_and_bad_names():
@@ -162,3 +163,27 @@ def test_protocol_matrices_are_the_controllers_linearisation(protocol, topology)
     A, B = protocol_matrices(protocol, 1.3 * lap, 0.7 * lap)
     np.testing.assert_allclose(-jac_v, A, atol=1e-12)
     np.testing.assert_allclose(-jac_x, B, atol=1e-12)
+
+
+def test_large_platoon_solved_sparse_matches_closed_form():
+    # 1000 vehicles: the batched dense system would need ~60 GiB at 4000 frequencies.
+    # E_i = i s^2 (s+1)^-(i+1) X_0: up to 1 rad/s it stays above 1e-160 at i = 999
+    n, omega = 1000, np.logspace(-2, 0, 50)
+    gamma = analytic_gamma("compositional", n, omega)
+    s = 1j * omega
+    for i in (2, 10, 500, 999):
+        np.testing.assert_allclose(gamma[i - 1], i / (i - 1) / (s + 1), rtol=1e-9)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "conventional"])
+@pytest.mark.parametrize("topology", ["predecessor", "bidirectional", "lookahead"])
+def test_sparse_and_dense_solves_agree(monkeypatch, protocol, topology):
+    # the position transfers X_i / X_0 (the ratios Gamma_i of tiny E_i amplify rounding)
+    import platoon.frequency as fr
+
+    lap = laplacian(topology, 9)
+    a, b = fr.protocol_matrices(protocol, 0.7 * lap, 1.3 * lap)
+    dense = fr.closed_loop_response(a, b, OMEGA)
+    monkeypatch.setattr(fr, "DENSE_SOLVE_MAX_ENTRIES", 0)
+    sparse = fr.closed_loop_response(a, b, OMEGA)
+    np.testing.assert_allclose(sparse, dense, rtol=1e-9, atol=1e-12)
