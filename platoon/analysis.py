@@ -63,7 +63,9 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -112,17 +114,18 @@ class Run:
     path : Path
     config : dict
         Parsed ``config.toml``.
-    trajectories : DataFrame
-        ``trajectories.parquet``, sorted by ``vehicle`` then ``time_s``.
     events : DataFrame
         ``events.csv`` (columns :data:`EVENT_COLUMNS`; empty if the file is absent).
     metrics : dict or None
         ``metrics.json`` if present.
+    trajectories : DataFrame
+        ``trajectories.parquet``, sorted by ``vehicle`` then ``time_s``; read on first use
+        (its schema and vehicles are checked by :func:`load_run`), so that what needs only
+        part of a long run (reports: :func:`read_steps`) does not hold all of it in memory.
     """
 
     path: Path
     config: dict
-    trajectories: pd.DataFrame
     events: pd.DataFrame
     metrics: dict | None
 
@@ -131,23 +134,33 @@ class Run:
         """The experiment ``name`` from the config, else the directory name."""
         return str(self.config.get("name") or self.path.name)
 
+    @property
+    def trajectories_path(self) -> Path:
+        return self.path / rd.TRAJECTORIES
 
-def _read_trajectories(path: Path) -> pd.DataFrame:
-    try:
-        traj = pd.read_parquet(path)
-    except Exception as exc:
-        raise InputError(
-            f"cannot read Parquet ({type(exc).__name__}: {exc}); the file is truncated or "
-            "corrupt: rerun the experiment",
-            file=str(path),
-        ) from None
-    missing = [c for c in REQUIRED_COLUMNS if c not in traj.columns]
+    @cached_property
+    def trajectories(self) -> pd.DataFrame:
+        return _read_trajectories(self.trajectories_path)
+
+
+def _unreadable(path: Path, exc: Exception) -> InputError:
+    return InputError(
+        f"cannot read Parquet ({type(exc).__name__}: {exc}); the file is truncated or "
+        "corrupt: rerun the experiment",
+        file=str(path),
+    )
+
+
+def _check_columns(path: Path, names: Iterable[str]) -> None:
+    missing = [c for c in REQUIRED_COLUMNS if c not in set(names)]
     if missing:
         raise InputError(
             f"missing column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_COLUMNS)}",
             file=str(path),
         )
-    n = traj["vehicle"].nunique()
+
+
+def _check_vehicles(path: Path, n: int) -> None:
     if n < 2:
         raise InputError(
             f"the run has {n} vehicle(s); string-stability analysis needs at least 2 "
@@ -155,8 +168,101 @@ def _read_trajectories(path: Path) -> pd.DataFrame:
             file=str(path),
             field="vehicle",
         )
+
+
+def _check_trajectories(path: Path) -> None:
+    """What :func:`_read_trajectories` refuses, from the footer and the vehicle column only."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(path)
+        names = pf.schema_arrow.names
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable(path, exc) from None
+    _check_columns(path, names)
+    seen: set[int] = set()
+    try:  # one row group at a time: a long run's vehicle column is large
+        for g in range(pf.num_row_groups):
+            column = pf.read_row_group(g, columns=["vehicle"]).column("vehicle")
+            seen.update(pc.unique(column).to_pylist())
+            if len(seen) >= 2:
+                break
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable(path, exc) from None
+    _check_vehicles(path, len(seen))
+
+
+def _read_trajectories(path: Path) -> pd.DataFrame:
+    try:
+        traj = pd.read_parquet(path)
+    except Exception as exc:
+        raise _unreadable(path, exc) from None
+    _check_columns(path, traj.columns)
+    _check_vehicles(path, traj["vehicle"].nunique())
     traj = traj.astype({"vehicle": "int64"})
     return traj.sort_values(["vehicle", "time_s"], kind="stable").reset_index(drop=True)
+
+
+def read_steps(
+    path: str | Path,
+    n: int,
+    columns: Sequence[str],
+    *,
+    every: int = 1,
+    vehicles: Sequence[int] | None = None,
+) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+    """Time-major float arrays of ``columns`` from a ``trajectories.parquet``, streamed.
+
+    Reads one row group at a time and keeps every ``every``-th step (counting from the
+    first) and, if given, only the ``vehicles``: memory for the result and one row group.
+
+    Parameters
+    ----------
+    path : trajectories.parquet laid out as the runner writes it (whole steps of the
+        vehicles ``0..n-1`` in order, time-major).
+    n : number of vehicles.
+    columns : float columns to read.
+    every : step decimation (>= 1).
+    vehicles : vehicle indices to keep (default all).
+
+    Returns
+    -------
+    (time_s, arrays) or None
+        ``time_s`` of shape ``(T,)`` and, per column, an array of shape ``(T, k)`` (``k`` =
+        ``n`` or ``len(vehicles)``); None when the file is not laid out so (then load
+        :attr:`Run.trajectories`).
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    try:
+        pf = pq.ParquetFile(path)
+        times: list[np.ndarray] = []
+        parts: dict[str, list[np.ndarray]] = {c: [] for c in columns}
+        order = np.arange(n)
+        done = 0  # steps in the row groups before this one
+        for g in range(pf.num_row_groups):
+            tab = pf.read_row_group(g, columns=["time_s", "vehicle", *columns])
+            veh = tab.column("vehicle").to_numpy()
+            if n < 1 or veh.size % n or not (veh.reshape(-1, n) == order).all():
+                return None
+            steps = veh.size // n
+            keep = slice((-done) % every, steps, every)
+            done += steps
+            # copies: a view would keep the whole row group's buffer alive
+            times.append(tab.column("time_s").to_numpy().reshape(-1, n)[keep, 0].copy())
+            for c in columns:
+                arr = tab.column(c).to_numpy().reshape(-1, n)[keep]
+                parts[c].append(np.array(arr if vehicles is None else arr[:, vehicles],
+                                         dtype=float))
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable(path, exc) from None
+    if not times:
+        return None
+    return np.concatenate(times), {c: np.concatenate(v) for c, v in parts.items()}
 
 
 def _read_events(path: Path) -> pd.DataFrame:
@@ -210,7 +316,7 @@ def load_run(run_dir: str | Path) -> Run:
         config = tomllib.loads((path / "config.toml").read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"invalid TOML ({exc})", file=str(path / "config.toml")) from None
-    trajectories = _read_trajectories(path / "trajectories.parquet")
+    _check_trajectories(path / rd.TRAJECTORIES)
     events = _read_events(path / "events.csv")
     metrics = None
     if (path / "metrics.json").is_file():
@@ -218,7 +324,7 @@ def load_run(run_dir: str | Path) -> Run:
             metrics = json.loads((path / "metrics.json").read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
             raise InputError(f"invalid JSON ({exc})", file=str(path / "metrics.json")) from None
-    return Run(path, config, trajectories, events, metrics)
+    return Run(path, config, events, metrics)
 
 
 def _finite(x: float | None) -> float | None:

@@ -480,10 +480,10 @@ def empirical_gamma(
         seg = nperseg or max(16, 2 ** int(np.floor(np.log2(x.size / 4.5))))
         seg = min(seg, x.size)
         kw = {"fs": fs, "nperseg": seg, "window": "hann", "detrend": "constant"}
-        f, pxy = scipy.signal.csd(x, y, **kw)
-        _, pxx = scipy.signal.welch(x, **kw)
-        _, coh = scipy.signal.coherence(x, y, **kw)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):  # a signal without power
+            f, pxy = scipy.signal.csd(x, y, **kw)
+            _, pxx = scipy.signal.welch(x, **kw)
+            _, coh = scipy.signal.coherence(x, y, **kw)
             h1 = pxy / pxx
         frames.append(
             pd.DataFrame(

@@ -17,6 +17,7 @@ import io
 import os
 import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,15 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from platoon.analysis import Run, load_run, per_vehicle_table, run_metrics, summary_row
+from platoon.analysis import (
+    Run,
+    load_run,
+    per_vehicle_table,
+    read_steps,
+    run_metrics,
+    run_metrics_from_parquet,
+    summary_row,
+)
 from platoon.errors import InputError
 from platoon.frequency import (
     analytic_gamma_for_config,
@@ -42,6 +51,10 @@ PER_VEHICLE_CSV = "per_vehicle.csv"
 COHERENCE_MIN = 0.9
 #: Most time samples drawn per curve (longer records are decimated for plotting only).
 MAX_PLOT_SAMPLES = 4000
+#: Most cells (time samples x vehicles) of a spacing-error heat map.
+MAX_HEATMAP_CELLS = 500_000
+#: Most followers whose |Gamma_i| is estimated and drawn (evenly spaced along the platoon).
+MAX_GAMMA_CURVES = 12
 
 _CSS = """
 body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
@@ -102,20 +115,78 @@ def _table(df: pd.DataFrame, table_id: str) -> str:
     return f'<table id="{table_id}"><tr>{head}</tr>{"".join(body)}</table>'
 
 
-def _wide(run: Run, col: str) -> pd.DataFrame:
-    wide = run.trajectories.pivot_table(index="time_s", columns="vehicle", values=col, dropna=False)
-    step = max(1, len(wide) // MAX_PLOT_SAMPLES)
-    return wide.iloc[::step]
+@dataclass(frozen=True)
+class _View:
+    """What the report draws of one run, read once and bounded in size whatever the run's
+    length: the metrics (streamed from the file), spacing errors and speeds decimated to
+    :data:`MAX_PLOT_SAMPLES` steps (wide: index ``time_s``, one column per vehicle), and
+    the full-rate spacing errors of the :data:`MAX_GAMMA_CURVES` followers whose error
+    transfer is estimated, with their predecessors (long format)."""
+
+    run: Run
+    metrics: dict[str, Any]
+    errors: pd.DataFrame
+    speeds: pd.DataFrame
+    gamma_vehicles: list[int]
+    gamma_input: pd.DataFrame
 
 
 def _metrics_of(run: Run) -> dict[str, Any]:
-    """Metrics recomputed from the files; runner-only fields (status...) kept from the JSON."""
-    metrics = run_metrics(run.trajectories, run.config, run.events)
+    """Metrics recomputed from the files; runner-only fields (status...) kept from the JSON.
+
+    Streamed one row group at a time from a file the runner wrote; loaded whole otherwise."""
+    try:
+        metrics = run_metrics_from_parquet(run.trajectories_path, run.config, run.events)
+    except InputError:  # not the runner's layout, or no platoon size in the config
+        metrics = run_metrics(run.trajectories, run.config, run.events)
     if run.metrics:
         for key in ("status", "wall_time_s", "platoon_version", "sumo_version"):
             if run.metrics.get(key) is not None:
                 metrics[key] = run.metrics[key]
     return metrics
+
+
+def _gamma_vehicles(n: int) -> list[int]:
+    """Followers 2..n-1 (those with an error ahead), at most MAX_GAMMA_CURVES, evenly spaced."""
+    if n - 2 <= MAX_GAMMA_CURVES:
+        return list(range(2, n))
+    return sorted({int(round(i)) for i in np.linspace(2, n - 1, MAX_GAMMA_CURVES)})
+
+
+def _view(run: Run) -> _View:
+    import pyarrow.parquet as pq
+
+    metrics = _metrics_of(run)
+    n = int(metrics["n_vehicles"])
+    chosen = _gamma_vehicles(n)
+    need = sorted({j for i in chosen for j in (i - 1, i)})
+    steps = pq.ParquetFile(run.trajectories_path).metadata.num_rows // n
+    every = max(1, steps // MAX_PLOT_SAMPLES)
+    wide = read_steps(run.trajectories_path, n, ("spacing_error_m", "speed_mps"), every=every)
+    full = read_steps(run.trajectories_path, n, ("spacing_error_m",), vehicles=need)
+    if wide is None or full is None:  # not the runner's layout: the whole table
+        traj = run.trajectories
+
+        def pivot(col: str) -> pd.DataFrame:
+            table = traj.pivot_table(index="time_s", columns="vehicle", values=col,
+                                     dropna=False)
+            return table.iloc[:: max(1, len(table) // MAX_PLOT_SAMPLES)]
+
+        errors, speeds = pivot("spacing_error_m"), pivot("speed_mps")
+        gamma_input = traj.loc[traj["vehicle"].isin(need),
+                               ["time_s", "vehicle", "spacing_error_m"]]
+    else:
+        t, cols = wide
+        index = pd.Index(t, name="time_s")
+        errors = pd.DataFrame(cols["spacing_error_m"], index=index, columns=range(n))
+        speeds = pd.DataFrame(cols["speed_mps"], index=index, columns=range(n))
+        tf, cf = full
+        gamma_input = pd.DataFrame({
+            "time_s": np.repeat(tf, len(need)),
+            "vehicle": np.tile(need, tf.size),
+            "spacing_error_m": cf["spacing_error_m"].ravel(),
+        })
+    return _View(run, metrics, errors, speeds, chosen, gamma_input)
 
 
 def _peaks(metrics: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -125,8 +196,14 @@ def _peaks(metrics: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return i, p
 
 
-def _plot_errors(run: Run, ax: Axes) -> None:
-    wide = _wide(run, "spacing_error_m")
+def _max_peak(metrics: dict[str, Any]) -> float:
+    p = _peaks(metrics)[1]
+    p = p[np.isfinite(p)]
+    return float(p.max()) if p.size else 0.0
+
+
+def _plot_errors(view: _View, ax: Axes) -> None:
+    wide = view.errors
     cmap = matplotlib.colormaps["viridis"]
     cols = [c for c in wide.columns if c >= 1]
     for k, v in enumerate(cols):
@@ -153,8 +230,10 @@ def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]]) -> None:
     ax.legend(fontsize=8)
 
 
-def _plot_heatmap(run: Run, ax: Axes, vmax: float | None = None) -> None:
-    wide = _wide(run, "spacing_error_m")
+def _plot_heatmap(view: _View, ax: Axes, vmax: float | None = None) -> None:
+    wide = view.errors
+    # a ~600-pixel-wide image shows no more: a long run of a large platoon is thinned in time
+    wide = wide.iloc[:: max(1, -(-wide.size // MAX_HEATMAP_CELLS))]
     cols = [c for c in wide.columns if c >= 1]
     data = wide[cols].to_numpy(dtype=float).T
     vmax = vmax or float(np.nanmax(np.abs(data))) or 1.0
@@ -172,8 +251,8 @@ def _plot_heatmap(run: Run, ax: Axes, vmax: float | None = None) -> None:
     ax.set(xlabel="time [s]", ylabel="vehicle index i")
 
 
-def _plot_speeds(run: Run, ax: Axes) -> None:
-    wide = _wide(run, "speed_mps")
+def _plot_speeds(view: _View, ax: Axes) -> None:
+    wide = view.speeds
     cmap = matplotlib.colormaps["viridis"]
     for k, v in enumerate(wide.columns):
         ax.plot(
@@ -184,17 +263,18 @@ def _plot_speeds(run: Run, ax: Axes) -> None:
             label="leader" if v == 0 else None,
         )
     ax.set(xlabel="time [s]", ylabel="speed [m/s]")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower left")  # "best" searches every line: slow for long runs
     ax.grid(alpha=0.3)
 
 
-def _plot_gamma(run: Run, ax: Axes) -> str:
+def _plot_gamma(view: _View, ax: Axes) -> str:
     """Empirical |Gamma_i| (coherent points bold) with the analytic curves when LTI."""
     try:
-        emp = empirical_gamma(run.trajectories)
+        emp = empirical_gamma(view.gamma_input)
     except InputError as exc:
         ax.text(0.5, 0.5, f"no spectrum: {exc}", ha="center", transform=ax.transAxes)
         return "empirical |Gamma| unavailable"
+    emp = emp[emp["vehicle"].isin(view.gamma_vehicles)]
     if emp.empty:
         ax.text(0.5, 0.5, "no pair of followers to compare", ha="center", transform=ax.transAxes)
         return "empirical |Gamma| needs at least two followers"
@@ -202,7 +282,7 @@ def _plot_gamma(run: Run, ax: Axes) -> str:
     vehicles = sorted(emp["vehicle"].unique())
     fmax = float(emp["frequency_hz"].max()) if len(emp) else 1.0
     omega = 2 * np.pi * np.logspace(np.log10(fmax) - 3, np.log10(fmax), 400)
-    ana = analytic_gamma_for_config(run.config, omega)
+    ana = analytic_gamma_for_config(view.run.config, omega)
     for k, v in enumerate(vehicles):
         color = cmap(k / max(1, len(vehicles) - 1))
         d = emp[emp["vehicle"] == v]
@@ -216,7 +296,12 @@ def _plot_gamma(run: Run, ax: Axes) -> str:
     ax.grid(alpha=0.3, which="both")
     if len(vehicles) <= 10 and ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, ncol=2)
-    note = (
+    n = int(view.metrics["n_vehicles"])
+    note = ""
+    if len(view.gamma_vehicles) < n - 2:
+        note = (f"followers {', '.join(map(str, view.gamma_vehicles))} of 2..{n - 1} "
+                "(evenly spaced); ")
+    note += (
         f"points: H1 estimate, bold where coherence ≥ {COHERENCE_MIN} and the input "
         "power is within 40 dB of its peak; "
     )
@@ -225,12 +310,11 @@ def _plot_gamma(run: Run, ax: Axes) -> str:
         if ana is not None
         else "no analytic curve (protocol not LTI or topology unsupported)."
     )
-    sat = run.trajectories.get("saturated")
-    if ana is not None and sat is not None and bool(sat.fillna(False).any()):
-        share = float(sat[run.trajectories["vehicle"] >= 1].fillna(False).mean())
+    share = view.metrics["comfort"].get("saturated_time_share")
+    if ana is not None and share:
         note += (
-            f" Commands were saturated in {100 * share:.0f} % of follower samples: the LTI "
-            "curve describes the unsaturated law only."
+            f" Some follower's command was saturated at {100 * share:.0f} % of the steps: the "
+            "LTI curve describes the unsaturated law only."
         )
     return note
 
@@ -267,7 +351,8 @@ def write_run_report(run_dir: str | Path) -> Path:
         The report's path.
     """
     run = load_run(run_dir)
-    metrics = _metrics_of(run)
+    view = _view(run)
+    metrics = view.metrics
     ss = metrics["string_stability"]
     table = per_vehicle_table(metrics)
     _atomic_write(run.path / METRICS_CSV, table.to_csv(index=False).encode())
@@ -278,14 +363,14 @@ def write_run_report(run_dir: str | Path) -> Path:
         f"<p>Strict verdicts: every pairwise ratio ≤ 1 + {ss['tolerance_rel']:g}. "
         f"Growth rule: {html.escape(ss['growth']['rule'])}.</p>",
         "<h2>Spacing errors</h2>",
-        _img(_figure(_plot_errors, run)[0], "spacing error over time"),
+        _img(_figure(_plot_errors, view)[0], "spacing error over time"),
         _img(_figure(_plot_peaks, [(run.label, metrics)])[0], "peak error vs vehicle index"),
-        _img(_figure(_plot_heatmap, run)[0], "spacing error heat map"),
+        _img(_figure(_plot_heatmap, view)[0], "spacing error heat map"),
         "<h2>Speeds</h2>",
-        _img(_figure(_plot_speeds, run)[0], "speed profiles"),
+        _img(_figure(_plot_speeds, view)[0], "speed profiles"),
         "<h2>Error transfer |Γ(jω)|</h2>",
     ]
-    uri, note = _figure(_plot_gamma, run)
+    uri, note = _figure(_plot_gamma, view)
     body += [
         _img(uri, "empirical and analytic Gamma"),
         f"<p>{html.escape(note)}</p>",
@@ -418,7 +503,8 @@ def write_comparison_report(
         raise InputError(f"{len(labels)} labels for {len(runs)} runs", field="labels")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    items = [(str(lab), _metrics_of(r)) for lab, r in zip(labels, runs, strict=True)]
+    views = [_view(r) for r in runs]
+    items = [(str(lab), v.metrics) for lab, v in zip(labels, views, strict=True)]
     summary = pd.DataFrame([_summary(lab, r, m) for (lab, m), r in zip(items, runs, strict=True)])
     per_vehicle = pd.concat(
         [per_vehicle_table(m).assign(run=lab) for lab, m in items], ignore_index=True
@@ -431,20 +517,20 @@ def write_comparison_report(
     def column(plot, sharey: bool, **kw) -> str:
         """One panel per run, stacked on shared axes."""
         fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=sharey)
-        for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
-            plot(run, ax, **kw)
+        for ax, lab, view in zip(axes[:, 0], labels, views, strict=True):
+            plot(view, ax, **kw)
             ax.set_title(lab, fontsize=9)
             ax.label_outer()
         return _png(fig)
 
     errors_uri = column(_plot_errors, True)
-    vmax = max(float(np.nanmax(np.abs(r.trajectories["spacing_error_m"]))) for r in runs) or 1.0
+    vmax = max(_max_peak(m) for _, m in items) or 1.0  # one colour scale for all runs
     heat_uri = column(_plot_heatmap, False, vmax=vmax)
     speed_uri = column(_plot_speeds, True)
     fig, axes = _subplots(k, 2.8 * k, sharex=True, sharey=True)
     notes = []
-    for ax, lab, run in zip(axes[:, 0], labels, runs, strict=True):
-        notes.append(f"{lab}: {_plot_gamma(run, ax)}")
+    for ax, lab, view in zip(axes[:, 0], labels, views, strict=True):
+        notes.append(f"{lab}: {_plot_gamma(view, ax)}")
         ax.set_title(lab, fontsize=9)
         ax.label_outer()
     gamma_uri = _png(fig)

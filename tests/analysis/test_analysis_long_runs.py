@@ -1,0 +1,84 @@
+"""What reports read of a run stays bounded: streamed, decimated, a few followers at full rate.
+
+A 1-hour run of 1000 vehicles (36 M rows) made the run report ask for 59.5 GiB (a dense
+analytic solve) and hold the whole table several times over; these tests pin the pieces that
+replaced that: :func:`read_steps` against the table it streams, the report's choice of
+followers, and a 1000-vehicle run with its report end to end.
+"""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from platoon import report
+from platoon.analysis import load_run, read_steps
+from platoon.config import experiment_from_dict
+from platoon.runner import simulate
+
+
+def _exp(n, duration_s, **over):
+    d = {
+        "duration_s": duration_s, "step_s": 0.1,
+        "platoon": {"size": n, "spacing_m": 4.0, "length_m": 4.0},
+        "initial": {"spacing_error_m": [0.0] + [0.5] * (n - 1)},
+        "leader": {"profile": "sinusoid", "amplitude_mps": 1.0, "frequency_hz": 0.1},
+        "output": {"report": False},
+    }
+    d.update(over)
+    return experiment_from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    return simulate(_exp(6, 30.0), tmp_path_factory.mktemp("steps") / "run").path
+
+
+@pytest.mark.parametrize("every", [1, 3, 7])
+def test_read_steps_equals_the_table(run_dir, every):
+    traj = load_run(run_dir).trajectories
+    wide = traj.pivot_table(index="time_s", columns="vehicle", values="speed_mps")
+    t, cols = read_steps(run_dir / "trajectories.parquet", 6, ["speed_mps", "gap_m"],
+                         every=every, vehicles=[1, 4])
+    np.testing.assert_array_equal(t, wide.index.to_numpy()[::every])
+    np.testing.assert_array_equal(cols["speed_mps"], wide[[1, 4]].to_numpy()[::every])
+    gap = traj.pivot_table(index="time_s", columns="vehicle", values="gap_m", dropna=False)
+    np.testing.assert_array_equal(cols["gap_m"], gap[[1, 4]].to_numpy()[::every])
+
+
+def test_read_steps_streams_row_groups_and_refuses_other_layouts(run_dir, tmp_path):
+    traj = pd.read_parquet(run_dir / "trajectories.parquet")
+    small_groups = tmp_path / "groups.parquet"
+    traj.to_parquet(small_groups, row_group_size=6 * 4)  # 4 steps per row group
+    t, cols = read_steps(small_groups, 6, ["position_m"], every=3)
+    t_ref, ref = read_steps(run_dir / "trajectories.parquet", 6, ["position_m"], every=3)
+    np.testing.assert_array_equal(t, t_ref)  # decimation counts steps across row groups
+    np.testing.assert_array_equal(cols["position_m"], ref["position_m"])
+    by_vehicle = tmp_path / "by_vehicle.parquet"
+    traj.sort_values(["vehicle", "time_s"]).to_parquet(by_vehicle)
+    assert read_steps(by_vehicle, 6, ["position_m"]) is None
+
+
+def test_report_picks_evenly_spaced_followers(monkeypatch):
+    assert report._gamma_vehicles(8) == [2, 3, 4, 5, 6, 7]
+    monkeypatch.setattr(report, "MAX_GAMMA_CURVES", 4)
+    assert report._gamma_vehicles(6) == [2, 3, 4, 5]
+    assert report._gamma_vehicles(1000) == [2, 334, 667, 999]
+
+
+def test_report_of_the_runner_layout_equals_the_loaded_table(run_dir):
+    view = report._view(load_run(run_dir))
+    traj = load_run(run_dir).trajectories
+    wide = traj.pivot_table(index="time_s", columns="vehicle", values="spacing_error_m",
+                            dropna=False)
+    pd.testing.assert_frame_equal(view.errors, wide, check_names=False,
+                                  check_column_type=False)
+    assert sorted(view.gamma_input.vehicle.unique()) == [1, 2, 3, 4, 5]
+
+
+def test_thousand_vehicle_run_writes_its_report(tmp_path):
+    # was: numpy._core._exceptions._ArrayMemoryError (59.5 GiB) in the analytic |Gamma|
+    res = simulate(_exp(1000, 3.0, output={"report": True}), tmp_path / "big")
+    assert res.status == "ok"
+    html = (res.path / "report.html").read_text()
+    assert "followers 2, " in html and "of 2..999 (evenly spaced)" in html
+    assert html.count("data:image/png;base64,") >= 5
