@@ -739,7 +739,9 @@ class _Streamed:
         # error norms, per follower over samples at t >= t0 with a finite error
         t0 = self.t_start + self.discard_s
         keep = (t >= t0 - 1e-12)[:, None] & np.isfinite(e)
-        for j in np.flatnonzero(keep.any(axis=0)):
+        whole = keep.all(axis=0)
+        self._add_whole(t, e, np.flatnonzero(whole))  # the common case, vectorised
+        for j in np.flatnonzero(keep.any(axis=0) & ~whole):
             tj, ej = t[keep[:, j]], e[keep[:, j], j]
             self.peak[j] = max(self.peak[j], float(np.abs(ej).max()))
             if np.isnan(self.first_t[j]):
@@ -808,6 +810,22 @@ class _Streamed:
                     prev_t[j], prev_y[j] = tj[-1], yj[-1]
             self.energy[col] = total
             self.prev_energy[col] = (prev_t, prev_y)
+
+    def _add_whole(self, t: np.ndarray, e: np.ndarray, cols: np.ndarray) -> None:
+        """The error-norm sums of the followers ``cols`` whose every sample is kept: the
+        per-follower loop of :meth:`add`, for all of them at once."""
+        if not cols.size:
+            return
+        ej = e[:, cols]
+        self.peak[cols] = np.maximum(self.peak[cols], np.abs(ej).max(axis=0))
+        new = np.isnan(self.first_t[cols])
+        self.first_t[cols[new]] = t[0]
+        e2 = ej**2
+        # trapezoid rule, with the previous row group's last sample where there is one
+        total = (np.diff(t)[:, None] * (e2[1:] + e2[:-1]) / 2.0).sum(axis=0)
+        carry = (t[0] - self.last_t[cols]) * (self.last_e[cols] ** 2 + e2[0]) / 2.0
+        self.l2sum[cols] += total + np.where(new, 0.0, carry)
+        self.last_t[cols], self.last_e[cols] = t[-1], ej[-1]
 
     def norms(self) -> pd.DataFrame:
         rows = []

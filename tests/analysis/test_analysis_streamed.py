@@ -64,3 +64,22 @@ def test_streamed_metrics_refuse_a_foreign_layout(tmp_path):
     df.to_parquet(path)
     with pytest.raises(InputError, match="not whole steps"):
         run_metrics_from_parquet(path, {"platoon": {"size": 2}})
+
+
+def test_streamed_norms_with_gaps_in_a_follower_record(tmp_path):
+    # NaN stretches (a lost measurement) take the per-follower path, the others the
+    # vectorised one; both must equal the in-memory trapezoid over the finite samples
+    exp = experiment_from_dict({
+        "duration_s": 8.0, "step_s": 0.1, "platoon": {"size": 5, "spacing_m": 5.0},
+        "initial": {"spacing_error_m": [0.0, 1.0, -1.0, 0.5, 2.0]},
+        "output": {"report": False},
+    })
+    res = simulate(exp, tmp_path / "run")
+    traj = res.trajectories.copy()
+    lost = (traj.vehicle == 2) & traj.time_s.between(2.0, 3.05)
+    traj.loc[lost, "spacing_error_m"] = float("nan")
+    path = tmp_path / "gaps.parquet"
+    pq.write_table(pa.Table.from_pandas(traj, preserve_index=False), path,
+                   row_group_size=5 * 7)
+    cfg = to_dict(exp)
+    _close(run_metrics(traj, cfg, res.events), run_metrics_from_parquet(path, cfg, res.events))
