@@ -47,7 +47,7 @@ WARM_STEPS = 20          # steps after insertion that are not timed
 def experiment_dict(n: int, steps: int, *, plant: str = "sumo", scenario: str = "highway",
                     depart_pos_m: float = DEPART_POS_M, speed_mps: float = SPEED_MPS,
                     log_every: int = 1, integrator: str = "rk4",
-                    amplitude: float = AMPLITUDE_MPS) -> dict:
+                    amplitude: float = AMPLITUDE_MPS, report: bool = False) -> dict:
     """The benchmark platoon: compositional law, predecessor following, sinusoidal leader."""
     d = {
         "name": f"bench-{plant}-{n}",
@@ -63,7 +63,7 @@ def experiment_dict(n: int, steps: int, *, plant: str = "sumo", scenario: str = 
                        "L1": {"kind": "linear", "gain": 1.0},
                        "L2": {"kind": "linear", "gain": 1.0}},
         "ideal": {"integrator": integrator},
-        "output": {"log_every": log_every, "report": False},
+        "output": {"log_every": log_every, "report": report},
         "base_dir": str(REPO),
     }
     if plant == "sumo":
@@ -360,9 +360,10 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
 
 
 def memory_worker(plant: str, n: int, duration_s: float, log_every: int,
-                  side_file: str | None = None) -> dict:
+                  side_file: str | None = None, report: bool = False) -> dict:
     """Peak RSS of one ``simulate`` run: during stepping (read in the hook at the last step)
-    and for the whole call (stepping + the metrics computed from the written file)."""
+    and for the whole call (stepping + the metrics computed from the written file, and the
+    run's report when ``report``, as ``platoon run`` does by default)."""
     from platoon.runner import simulate
 
     steps = int(round(duration_s / STEP_S))
@@ -371,7 +372,7 @@ def memory_worker(plant: str, n: int, duration_s: float, log_every: int,
         kw = {"plant": "sumo", "scenario": "ring", "depart_pos_m": 2000.0}
     else:
         kw = {"plant": "ideal"}
-    exp = _experiment(n, steps, log_every=log_every, **kw)
+    exp = _experiment(n, steps, log_every=log_every, report=report, **kw)
     seen: dict[str, float] = {}
 
     def rss() -> float:
@@ -395,7 +396,7 @@ def memory_worker(plant: str, n: int, duration_s: float, log_every: int,
     f = tmp / "run" / "trajectories.parquet"
     seen["parquet_mib"] = f.stat().st_size / 2**20
     seen.update(status=res.status, plant=plant, n=n, duration_s=duration_s, steps=steps,
-                log_every=log_every)
+                log_every=log_every, report=report)
     import shutil
 
     shutil.rmtree(tmp, ignore_errors=True)
@@ -579,20 +580,22 @@ def _spawn_capped(args: list[str], cap_mib: float, timeout: float = 1800) -> dic
 
 def run_memory(quick: bool, log, cap_mib: float) -> list[dict]:
     runs = []
-    plan = [("ideal", 1000, 360.0, 1), ("ideal", 1000, 3600.0, 1),
-            ("ideal", 1000, 3600.0, 10),
-            ("sumo", 100, 360.0, 1), ("sumo", 100, 3600.0, 1)]
+    plan = [("ideal", 1000, 360.0, 1, False), ("ideal", 1000, 3600.0, 1, False),
+            ("ideal", 1000, 3600.0, 10, False), ("ideal", 1000, 3600.0, 1, True),
+            ("sumo", 100, 360.0, 1, False), ("sumo", 100, 3600.0, 1, False)]
     if quick:
-        plan = [("ideal", 1000, 60.0, 1), ("ideal", 1000, 360.0, 1),
-                ("sumo", 100, 60.0, 1), ("sumo", 100, 360.0, 1)]
-    for plant, n, dur, every in plan:
+        plan = [("ideal", 1000, 60.0, 1, False), ("ideal", 1000, 360.0, 1, False),
+                ("ideal", 1000, 360.0, 1, True),
+                ("sumo", 100, 60.0, 1, False), ("sumo", 100, 360.0, 1, False)]
+    for plant, n, dur, every, report in plan:
         res = _spawn_capped(["--memory", plant, "--n", str(n), "--duration", str(dur),
-                             "--log-every", str(every)], cap_mib)
-        res.update(plant=plant, n=n, duration_s=dur, log_every=every)
+                             "--log-every", str(every)] + (["--report"] if report else []),
+                            cap_mib)
+        res.update(plant=plant, n=n, duration_s=dur, log_every=every, report=report)
         runs.append(res)
         whole = (f"{res['run_peak_mib']:.0f} MiB" if res.get("run_peak_mib")
                  else f"> {cap_mib:.0f} MiB (stopped in the {res['phase']} phase)")
-        log(f"memory {plant} N={n} {dur:.0f} s log_every={every}: stepping peak "
+        log(f"memory {plant} N={n} {dur:.0f} s log_every={every} report={report}: stepping peak "
             f"{res.get('stepping_peak_mib', float('nan')):.0f} MiB "
             f"({res.get('stepping_s', float('nan')):.0f} s), whole run {whole}")
     return runs
@@ -621,6 +624,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warm", type=int, default=WARM_STEPS, help=argparse.SUPPRESS)
     ap.add_argument("--duration", type=float, default=360.0, help=argparse.SUPPRESS)
     ap.add_argument("--log-every", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--report", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--top", type=int, default=30, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     os.environ.setdefault("PLATOON_SCENARIOS", str(SCENARIOS))
@@ -631,7 +635,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(worker(a.worker, a.n, a.steps, a.warm)))
         return 0
     if a.memory:
-        print(json.dumps(memory_worker(a.memory, a.n, a.duration, a.log_every, a.side_file)))
+        print(json.dumps(memory_worker(a.memory, a.n, a.duration, a.log_every, a.side_file,
+                                       a.report)))
         return 0
     if a.profile:
         print(_profile_text(a))
@@ -735,7 +740,13 @@ def targets(res: dict) -> list[dict]:
             rate = 1e6 / mid["median"]
             add(f"{case}: vehicle-steps/s at N=1e4 (RK4)", rate, ">= 1e6", rate >= 1e6)
     mem = res.get("memory", [])
-    full = {(m["plant"], m["duration_s"], m["log_every"]): m for m in mem}
+    full = {(m["plant"], m["duration_s"], m["log_every"]): m for m in mem
+            if not m.get("report")}
+    for m in mem:
+        if m.get("report") and m.get("run_peak_mib"):
+            label = (f"{m['plant']} N={m['n']}: run_peak_mib with the report, "
+                     f"{m['duration_s']:.0f} s")
+            add(label, m["run_peak_mib"], "< 1024 MiB", m["run_peak_mib"] < 1024)
     for plant in ("ideal", "sumo"):
         durs = sorted(d for (p, d, e) in full if p == plant and e == 1)
         if len(durs) >= 2:
@@ -802,18 +813,19 @@ def print_table(res: dict, ns: list[int], ideal_ns: list[int]) -> None:
     mem = res.get("memory")
     if mem:
         print("\npeak RSS (MiB, ru_maxrss) of one simulate() run in a fresh process")
-        print(f"{'plant':>6} {'N':>5} {'sim. s':>7} {'log_every':>9} | {'stepping':>9} | "
-              f"{'whole run':>9} | {'parquet':>8} | {'wall s':>7}")
+        print(f"{'plant':>6} {'N':>5} {'sim. s':>7} {'log_every':>9} {'report':>6} | "
+              f"{'stepping':>9} | {'whole run':>9} | {'parquet':>8} | {'wall s':>7}")
         for m in mem:
             whole = (f"{m['run_peak_mib']:>9.0f}" if m.get("run_peak_mib")
                      else f"{'>' + str(int(m['killed_above_mib'])):>9}")
             pq_mib = f"{m['parquet_mib']:>8.0f}" if "parquet_mib" in m else f"{'-':>8}"
             wall = f"{m['total_s']:>7.0f}" if "total_s" in m else f"{'-':>7}"
-            print(f"{m['plant']:>6} {m['n']:>5} {m['duration_s']:>7.0f} {m['log_every']:>9} | "
+            print(f"{m['plant']:>6} {m['n']:>5} {m['duration_s']:>7.0f} {m['log_every']:>9} "
+                  f"{'yes' if m.get('report') else 'no':>6} | "
                   f"{m.get('stepping_peak_mib', float('nan')):>9.0f} | {whole} | "
                   f"{pq_mib} | {wall}")
         print("  stepping = peak up to the last step (logging streams); whole run = "
-              "including the metrics computed from the written file")
+              "including the metrics computed from the written file (and the report)")
     t = res.get("targets")
     if t:
         print("\ntargets")
