@@ -959,7 +959,9 @@ class SumoPlant(Plant):
         if s.log_emissions:
             extra["fuel_mg_per_s"] = np.array([veh.getFuelConsumption(vid) for vid in ids])
             extra["co2_mg_per_s"] = np.array([veh.getCO2Emission(vid) for vid in ids])
-        # x, v, a and gap are new arrays every step and never written to afterwards
+        # x, v, a and gap are new arrays every step, shared with the plant's state: read-only
+        for arr in (x, v, a, gap):
+            arr.flags.writeable = False
         self._t = t = float(libsumo.simulation.getTime()) - self._t0
         return Snapshot(time_s=round(t, 9), position_m=x, speed_mps=v, accel_mps2=a,
                         gap_m=gap, extra=extra)
