@@ -132,8 +132,9 @@ class TrajectoryLogger:
         # Dictionary encoding only for the vehicle index: float columns are (nearly) unique,
         # so pyarrow's default attempt to dictionary-encode them costs ~4x the write time and
         # makes larger files (falls back to plain encoding after the page limit).
-        # lz4: about half zstd's encoding cost per row (0.05 vs 0.11 us measured) for files
-        # 20-90 % larger; logging is in every step's budget, disk is not.
+        # lz4: about half zstd's encoding cost per row (0.08-0.10 vs 0.19 us measured on a
+        # SUMO platoon of 100) for files 25-60 % larger; logging is in every step's budget,
+        # disk is not.
         # Statistics (min/max per row group) for the columns readers filter on only.
         self._writer = pq.ParquetWriter(self._tmp, self.schema, compression="lz4",
                                         use_dictionary=["vehicle"],
