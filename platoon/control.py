@@ -6,6 +6,8 @@ itself knows nothing of files or simulators.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 import controllers as ctl
@@ -72,6 +74,17 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
         l1 = build_operator(c.L1, graph, exp, leader)
         l2 = build_operator(c.L2, graph, exp, leader)
         cls = ctl.PROTOCOLS[c.protocol]
-        return cls(l1, l2, offsets=desired_offsets(exp))
+        protocol = cls(l1, l2, offsets=desired_offsets(exp))
     except ctl.ControllerError as exc:
         raise InputError(str(exc), file=file, field="controller") from None
+    delayed = [f"{name} ({spec.kind})" for name, op, spec in (("L1", l1, c.L1), ("L2", l2, c.L2))
+               if op.delayed]
+    if exp.comms.enabled and delayed:
+        warnings.warn(
+            f"{file}: controller.{', '.join(delayed)} models its own delay: it reads delayed "
+            "values from its history (or GPS samples), not from the V2V link, so [comms] "
+            "(delay, loss, beacons) applies to the other operator's signals only",
+            UserWarning,
+            stacklevel=2,
+        )
+    return protocol

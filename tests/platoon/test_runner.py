@@ -133,3 +133,19 @@ def test_halving_the_step_converges_at_the_expected_order(tmp_path, integrator, 
     d1 = np.max(np.abs(finals[0] - finals[1]))
     d2 = np.max(np.abs(finals[1] - finals[2]))
     assert abs(np.log2(d1 / d2) - order) < 0.4, (d1, d2)
+
+
+def test_delayed_operator_with_comms_warns_that_the_link_does_not_apply(tmp_path):
+    from platoon.control import build_protocol
+    from platoon.leader import leader_profile
+
+    exp = small(controller={"L2": {"kind": "delayed", "delay_s": 0.2}},
+                comms={"enabled": True, "delay_s": 0.1})
+    with pytest.warns(UserWarning, match=r"controller\.L2 \(delayed\) models its own delay"):
+        build_protocol(exp, leader_profile(exp), "exp.toml")
+    quiet = small(controller={"L2": {"kind": "delayed", "delay_s": 0.2}})
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        build_protocol(quiet, leader_profile(quiet), "exp.toml")  # no comms: nothing to say
