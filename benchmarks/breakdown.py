@@ -57,7 +57,8 @@ def main() -> None:
     for name in ("advance", "_read", "_check_speeds", "_step_events", "_no_outsider",
                  "_snapshot"):
         wrap(sumo.SumoPlant, name, f"SumoPlant.{name}")
-    wrap(libsumo.simulation, "step", "libsumo.simulation.step")
+    # the plant calls the SWIG entry point (SumoPlant._api), not libsumo.simulation.step
+    wrap(libsumo._libsumo, "simulation_step", "libsumo simulation_step")
     wrap(protocols.Compositional, "accel", "Compositional.accel")
     wrap(protocols.Compositional, "record", "Compositional.record")
     wrap(rundir.TrajectoryLogger, "log", "TrajectoryLogger.log")
