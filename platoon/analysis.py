@@ -885,9 +885,13 @@ def run_metrics_from_parquet(
     not laid out so is refused (:class:`~platoon.errors.InputError`): load it and use
     :func:`run_metrics`.
     """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    pf = pq.ParquetFile(path)
+    try:
+        pf = pq.ParquetFile(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable(Path(path), exc) from None
     names = set(pf.schema_arrow.names)
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:
@@ -899,7 +903,11 @@ def run_metrics_from_parquet(
               if c in names]
     acc = _Streamed(n, discard_s)
     for k in range(pf.num_row_groups):
-        acc.add(pf.read_row_group(k, columns=wanted).to_pandas())
+        try:
+            group = pf.read_row_group(k, columns=wanted).to_pandas()
+        except (OSError, pa.ArrowException) as exc:
+            raise _unreadable(Path(path), exc) from None
+        acc.add(group)
     if acc.t_start is None:
         raise InputError("no rows", file=str(path))
     return _assemble(

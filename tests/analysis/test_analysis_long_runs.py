@@ -82,3 +82,18 @@ def test_thousand_vehicle_run_writes_its_report(tmp_path):
     html = (res.path / "report.html").read_text()
     assert "followers 2, " in html and "of 2..999 (evenly spaced)" in html
     assert html.count("data:image/png;base64,") >= 5
+
+
+def test_a_corrupt_row_group_is_a_clear_error_not_a_traceback(tmp_path):
+    from platoon.cli import main
+
+    res = simulate(_exp(6, 30.0), tmp_path / "run")
+    path = res.path / "trajectories.parquet"
+    traj = pd.read_parquet(path)
+    traj.to_parquet(path, row_group_size=6 * 50, compression="lz4")  # 6 row groups
+    data = bytearray(path.read_bytes())
+    mid = len(data) // 2  # inside a data page: the footer stays readable
+    data[mid:mid + 64] = bytes(range(64))
+    path.write_bytes(bytes(data))
+    load_run(res.path)  # footer, schema and vehicles are fine
+    assert main(["report", str(res.path)]) == 2
