@@ -646,7 +646,13 @@ def _assemble(
         return max(vals) if vals else None
 
     peaks = norms["peak_abs_error_m"].to_numpy(dtype=float)
-    growth = classify_growth(peaks, tol=tol, floor_m=floor_m)
+    # Followers at the end of the platoon whose error never rose above the floor were not
+    # reached by the disturbance within the horizon (it travels at finite speed): the growth
+    # class covers the followers up to the last one reached.
+    above = np.flatnonzero(np.isfinite(peaks) & (peaks > floor_m))
+    reached = int(above[-1]) + 1 if above.size else peaks.size
+    growth = classify_growth(peaks[:reached], tol=tol, floor_m=floor_m)
+    growth["followers"] = reached
     m = peaks.size
     growth["peak_growth_per_vehicle"] = (
         _finite((max(peaks[-1], floor_m) / max(peaks[0], floor_m)) ** (1 / (m - 1)))
@@ -680,6 +686,9 @@ def _assemble(
             "strict_l2": _verdict(ratio_l2, tol),
             "strict_linf": _verdict(ratio_linf, tol),
             "max_peak_abs_error_m": _finite(np.nanmax(peaks)) if np.isfinite(peaks).any() else None,
+            # first follower of the trailing run never reached (None: every follower moved)
+            "unreached_from_vehicle": (int(norms["vehicle"].iloc[reached])
+                                       if reached < peaks.size else None),
             "growth": growth,
         },
         "safety": safety,

@@ -414,7 +414,20 @@ def _run_headline(label: str, metrics: dict[str, Any]) -> str:
     else:
         trend = f"grows {_growth_text(metrics).replace('polynomial', 'polynomially', 1)}"
         trend = trend.replace("geometric", "geometrically", 1) + " along the platoon"
-    return f"{label}: {verdict}; the peak spacing error {trend}{ratio}."
+    return f"{label}: {verdict}; the peak spacing error {trend}{ratio}.{_unreached_text(metrics)}"
+
+
+def _unreached_text(metrics: dict[str, Any], label: str = "") -> str:
+    """The caveat of a run whose disturbance did not reach the last followers in time."""
+    ss = metrics["string_stability"]
+    k = ss.get("unreached_from_vehicle")
+    if k is None:
+        return ""
+    under = f" under {label}" if label else ""
+    return (f" Within the {metrics['duration_s']:.4g} s horizon the disturbance did not reach "
+            f"followers {k}..{metrics['n_vehicles'] - 1}{under} (errors below "
+            f"{ss['error_floor_m']:g} m): the growth class covers followers 1..{k - 1}; a "
+            "longer duration_s shows the rest.")
 
 
 def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e-3) -> str:
@@ -465,6 +478,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     overlapping = [lab for lab, m in items if m["safety"].get("overlap_steps")]
     if overlapping:
         sentence += f" Vehicles overlap (gap ≤ 0) under {', '.join(overlapping)}."
+    sentence += "".join(_unreached_text(m, lab) for lab, m in items)
     return sentence
 
 

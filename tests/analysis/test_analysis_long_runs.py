@@ -97,3 +97,22 @@ def test_a_corrupt_row_group_is_a_clear_error_not_a_traceback(tmp_path):
     path.write_bytes(bytes(data))
     load_run(res.path)  # footer, schema and vehicles are fine
     assert main(["report", str(res.path)]) == 2
+
+
+def test_followers_the_disturbance_did_not_reach_are_named(tmp_path):
+    # a leader sinusoid travels down 40 compositional followers slowly: after 8 s the last
+    # ones have not moved (errors far below the 1e-6 m floor); the growth class covers the
+    # followers reached and the headline says so
+    exp = _exp(40, 8.0, initial={"spacing_error_m": [0.0] * 40})
+    m = simulate(exp, tmp_path / "short").metrics
+    ss = m["string_stability"]
+    k = ss["unreached_from_vehicle"]
+    assert k is not None and 2 < k < 40
+    peaks = [r["peak_abs_error_m"] for r in ss["per_vehicle"]]
+    assert all(p <= 1e-6 for p in peaks[k - 1:]) and peaks[k - 2] > 1e-6
+    assert ss["growth"]["followers"] == k - 1
+    text = report._run_headline("short", m)
+    assert f"did not reach followers {k}..39" in text and f"covers followers 1..{k - 1}" in text
+    full = simulate(_exp(5, 8.0, initial={"spacing_error_m": [0.0] * 5}), tmp_path / "few")
+    assert full.metrics["string_stability"]["unreached_from_vehicle"] is None
+    assert "did not reach" not in report._run_headline("few", full.metrics)
