@@ -95,6 +95,12 @@ DEFAULT_TOL = 1e-3
 DEFAULT_FLOOR_M = 1e-6
 #: Power-law exponent at or below which the peak error counts as not growing.
 BOUNDED_EXPONENT = 0.1
+#: Share of the (kept) record at its end in which a follower's error still growing marks the
+#: follower as not settled: its peak there exceeds its peak before by more than
+#: :data:`GROWING_AT_END_REL` (a disturbance still travelling down the platoon). Half the
+#: record: a periodic excitation needs a window of at least one period.
+END_WINDOW_FRACTION = 0.5
+GROWING_AT_END_REL = 0.05
 
 GROWTH_RULE = (
     "peaks p_i=max|e_i|, i=1..M; all p_i<=floor: bounded; M=1: indeterminate; M=2: bounded if "
@@ -408,24 +414,36 @@ def classify_growth(
     return out
 
 
+def _end_split(t_start: float, t_end: float, discard_s: float) -> float:
+    """Start of the end window (see :data:`END_WINDOW_FRACTION`)."""
+    t0 = t_start + discard_s
+    return t_end - END_WINDOW_FRACTION * max(t_end - t0, 0.0)
+
+
 def _error_norms(traj: pd.DataFrame, discard_s: float) -> pd.DataFrame:
-    """Per-follower peak, L2 and RMS of the spacing error."""
+    """Per-follower peak (over all kept samples and before the end window), L2 and RMS of
+    the spacing error."""
     t0 = traj["time_s"].min() + discard_s
+    split = _end_split(traj["time_s"].min(), traj["time_s"].max(), discard_s)
     rows = []
     for vehicle, g in traj[traj["vehicle"] >= 1].groupby("vehicle", sort=True):
         g = g[(g["time_s"] >= t0 - 1e-12) & np.isfinite(g["spacing_error_m"])]
         t = g["time_s"].to_numpy(dtype=float)
         e = g["spacing_error_m"].to_numpy(dtype=float)
         if t.size == 0:
-            rows.append((int(vehicle), np.nan, np.nan, np.nan, 0.0))
+            rows.append((int(vehicle), np.nan, np.nan, np.nan, 0.0, np.nan))
             continue
         span = float(t[-1] - t[0])
         l2 = math.sqrt(scipy.integrate.trapezoid(e**2, t)) if t.size > 1 else 0.0
         rms = l2 / math.sqrt(span) if span > 0 else float(np.abs(e).max())
-        rows.append((int(vehicle), float(np.abs(e).max()), l2, rms, span))
-    return pd.DataFrame(
-        rows, columns=["vehicle", "peak_abs_error_m", "l2_error", "rms_error_m", "span_s"]
-    )
+        early = np.abs(e[t < split])
+        rows.append((int(vehicle), float(np.abs(e).max()), l2, rms, span,
+                     float(early.max()) if early.size else np.nan))
+    return pd.DataFrame(rows, columns=NORM_COLUMNS)
+
+
+NORM_COLUMNS = ["vehicle", "peak_abs_error_m", "l2_error", "rms_error_m", "span_s",
+                "peak_before_end_m"]
 
 
 def _ratios(norms: np.ndarray, floor: float) -> list[float | None]:
@@ -646,13 +664,31 @@ def _assemble(
         return max(vals) if vals else None
 
     peaks = norms["peak_abs_error_m"].to_numpy(dtype=float)
-    # Followers at the end of the platoon whose error never rose above the floor were not
-    # reached by the disturbance within the horizon (it travels at finite speed): the growth
-    # class covers the followers up to the last one reached.
-    above = np.flatnonzero(np.isfinite(peaks) & (peaks > floor_m))
-    reached = int(above[-1]) + 1 if above.size else peaks.size
-    growth = classify_growth(peaks[:reached], tol=tol, floor_m=floor_m)
-    growth["followers"] = reached
+    # A disturbance travels down the platoon at finite speed. Followers whose error was
+    # still growing in the second half of the record (peak there above (1 + rel) x the
+    # first half's) had not settled; quiet followers (error never above the floor) behind
+    # them had not been reached. Settled: the followers before the first growing one of
+    # that trailing block; quiet tails behind settled followers (a string that attenuates)
+    # count as settled.
+    early = norms["peak_before_end_m"].to_numpy(dtype=float)
+    moved = np.isfinite(peaks) & (peaks > floor_m)
+    with np.errstate(invalid="ignore"):
+        growing = moved & np.isfinite(early) & (peaks > (1 + GROWING_AT_END_REL) * early)
+    settled = peaks.size
+    block = peaks.size  # start of the trailing block of growing or quiet followers
+    while block > 0 and (growing[block - 1] or not moved[block - 1]):
+        block -= 1
+    if growing[block:].any():
+        settled = block + int(np.argmax(growing[block:]))
+    # Growth seen over the whole platoon stands (unsettled followers only understate it);
+    # "bounded" is claimed only from the followers that settled.
+    growth = classify_growth(peaks, tol=tol, floor_m=floor_m)
+    judged = peaks.size
+    if growth["class"] == "bounded" and settled < peaks.size:
+        judged = settled
+        growth = classify_growth(peaks[:settled], tol=tol, floor_m=floor_m)
+    growth["followers"] = judged  # the class covers followers 1..judged
+    growth["settled_followers"] = settled
     m = peaks.size
     growth["peak_growth_per_vehicle"] = (
         _finite((max(peaks[-1], floor_m) / max(peaks[0], floor_m)) ** (1 / (m - 1)))
@@ -686,9 +722,6 @@ def _assemble(
             "strict_l2": _verdict(ratio_l2, tol),
             "strict_linf": _verdict(ratio_linf, tol),
             "max_peak_abs_error_m": _finite(np.nanmax(peaks)) if np.isfinite(peaks).any() else None,
-            # first follower of the trailing run never reached (None: every follower moved)
-            "unreached_from_vehicle": (int(norms["vehicle"].iloc[reached])
-                                       if reached < peaks.size else None),
             "growth": growth,
         },
         "safety": safety,
@@ -705,13 +738,15 @@ class _Streamed:
     long run need memory for one row group, not for the whole record.
     """
 
-    def __init__(self, n: int, discard_s: float) -> None:
+    def __init__(self, n: int, discard_s: float, end_split: float) -> None:
         self.n = n
         self.discard_s = discard_s
+        self.end_split = end_split
         self.t_start: float | None = None
         self.t_end = -np.inf
         f = n - 1
         self.peak = np.full(f, -np.inf)
+        self.peak_early = np.full(f, -np.inf)
         self.l2sum = np.zeros(f)
         self.first_t = np.full(f, np.nan)
         self.last_t = np.full(f, np.nan)
@@ -750,6 +785,10 @@ class _Streamed:
         keep = (t >= t0 - 1e-12)[:, None] & np.isfinite(e)
         whole = keep.all(axis=0)
         self._add_whole(t, e, np.flatnonzero(whole))  # the common case, vectorised
+        early = t < self.end_split
+        if early.any():
+            self.peak_early = np.fmax(self.peak_early, np.where(
+                keep[early], np.abs(e[early]), -np.inf).max(axis=0))
         for j in np.flatnonzero(keep.any(axis=0) & ~whole):
             tj, ej = t[keep[:, j]], e[keep[:, j], j]
             self.peak[j] = max(self.peak[j], float(np.abs(ej).max()))
@@ -840,15 +879,14 @@ class _Streamed:
         rows = []
         for j in range(self.n - 1):
             if np.isnan(self.first_t[j]):
-                rows.append((j + 1, np.nan, np.nan, np.nan, 0.0))
+                rows.append((j + 1, np.nan, np.nan, np.nan, 0.0, np.nan))
                 continue
             span = float(self.last_t[j] - self.first_t[j])
             l2 = math.sqrt(self.l2sum[j]) if span > 0 else 0.0
             rms = l2 / math.sqrt(span) if span > 0 else float(self.peak[j])
-            rows.append((j + 1, float(self.peak[j]), l2, rms, span))
-        return pd.DataFrame(
-            rows, columns=["vehicle", "peak_abs_error_m", "l2_error", "rms_error_m", "span_s"]
-        )
+            early = float(self.peak_early[j]) if np.isfinite(self.peak_early[j]) else np.nan
+            rows.append((j + 1, float(self.peak[j]), l2, rms, span, early))
+        return pd.DataFrame(rows, columns=NORM_COLUMNS)
 
     def safety(self, events: pd.DataFrame | None) -> dict[str, Any]:
         gap, gv, gt = self.min_gap
@@ -910,7 +948,15 @@ def run_metrics_from_parquet(
         raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
     wanted = [c for c in (*REQUIRED_COLUMNS, "saturated", "fuel_mg_per_s", "co2_mg_per_s")
               if c in names]
-    acc = _Streamed(n, discard_s)
+    if pf.metadata.num_rows == 0:
+        raise InputError("no rows", file=str(path))
+    try:  # the record's first and last instants, for the end window
+        first = pf.read_row_group(0, columns=["time_s"]).column("time_s")
+        last = pf.read_row_group(pf.num_row_groups - 1, columns=["time_s"]).column("time_s")
+    except (OSError, pa.ArrowException) as exc:
+        raise _unreadable(Path(path), exc) from None
+    split = _end_split(float(first[0].as_py()), float(last[len(last) - 1].as_py()), discard_s)
+    acc = _Streamed(n, discard_s, split)
     for k in range(pf.num_row_groups):
         try:
             group = pf.read_row_group(k, columns=wanted).to_pandas()

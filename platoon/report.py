@@ -405,7 +405,9 @@ def _run_headline(label: str, metrics: dict[str, Any]) -> str:
         verdict = "string stability not judged (fewer than two followers)"
     ratio = f", head-to-tail peak ratio {h2t:.3g}" if h2t is not None else ""
     cls = ss["growth"]["class"]
-    if cls == "bounded":
+    if _not_judged(metrics):
+        trend = "cannot be judged yet"
+    elif cls == "bounded":
         flat = h2t is None or h2t <= 1 + ss["tolerance_rel"]
         trend = "does not grow along the platoon" if flat else "levels off within the platoon"
         trend += " (bounded)"
@@ -414,20 +416,36 @@ def _run_headline(label: str, metrics: dict[str, Any]) -> str:
     else:
         trend = f"grows {_growth_text(metrics).replace('polynomial', 'polynomially', 1)}"
         trend = trend.replace("geometric", "geometrically", 1) + " along the platoon"
-    return f"{label}: {verdict}; the peak spacing error {trend}{ratio}.{_unreached_text(metrics)}"
+    return f"{label}: {verdict}; the peak spacing error {trend}{ratio}.{_unsettled_text(metrics)}"
 
 
-def _unreached_text(metrics: dict[str, Any], label: str = "") -> str:
-    """The caveat of a run whose disturbance did not reach the last followers in time."""
-    ss = metrics["string_stability"]
-    k = ss.get("unreached_from_vehicle")
-    if k is None:
+def _unsettled_text(metrics: dict[str, Any], label: str = "") -> str:
+    """The caveat of a run whose disturbance had not settled in the last followers."""
+    g = metrics["string_stability"]["growth"]
+    last = metrics["n_vehicles"] - 1
+    settled = g.get("settled_followers")
+    if settled is None or settled >= last:
         return ""
+    k = settled + 1
     under = f" under {label}" if label else ""
-    return (f" Within the {metrics['duration_s']:.4g} s horizon the disturbance did not reach "
-            f"followers {k}..{metrics['n_vehicles'] - 1}{under} (errors below "
-            f"{ss['error_floor_m']:g} m): the growth class covers followers 1..{k - 1}; a "
-            "longer duration_s shows the rest.")
+    who = f"follower {k} was" if k == last else f"followers {k}..{last} were"
+    if g["followers"] >= last:
+        judged = "the growth along the platoon is at least this"
+    elif g["followers"] > 0:
+        judged = f"the growth class covers followers 1..{g['followers']}"
+    else:
+        judged = "no follower can be judged"
+    return (f" Within the {metrics['duration_s']:.4g} s horizon the disturbance was still "
+            f"travelling down the platoon{under}: the errors of {who} still growing or had "
+            f"not started; {judged}; a longer duration_s shows the rest.")
+
+
+def _not_judged(metrics: dict[str, Any]) -> bool:
+    """No growth seen, while the last followers were still growing: no verdict that the
+    errors do not grow."""
+    g = metrics["string_stability"]["growth"]
+    return (g.get("followers", metrics["n_vehicles"] - 1) < metrics["n_vehicles"] - 1
+            and g["class"] in ("bounded", "indeterminate"))
 
 
 def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e-3) -> str:
@@ -440,11 +458,14 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     Collisions and overlapping vehicles (gap <= 0) are named.
     """
     groups: dict[str, list[str]] = {}
-    order = {"flat": 0, "levels": 1, "polynomial": 2, "geometric": 3, "indeterminate": 4}
+    order = {"flat": 0, "levels": 1, "polynomial": 2, "geometric": 3, "unsettled": 4,
+             "indeterminate": 5}
 
     def group(m: dict[str, Any]) -> str:
         ss = m["string_stability"]
         cls, h2t = ss["growth"]["class"], ss["head_to_tail_ratio_linf"]
+        if _not_judged(m):
+            return "unsettled"
         if cls == "bounded":
             return "flat" if h2t is None or h2t <= 1 + tol else "levels"
         return cls
@@ -466,11 +487,12 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
         "levels": "level off within the platoon under",
         "polynomial": "grow polynomially under",
         "geometric": "grow geometrically under",
+        "unsettled": "cannot be judged yet (still travelling down the platoon) under",
         "indeterminate": "have no growth class (too few vehicles) under",
     }
     clauses = [f"{phrases[k]} {' and '.join(v)}" for k, v in groups.items()]
     sentence = "Spacing errors " + "; ".join(clauses) + "."
-    if "flat" not in groups:
+    if not groups.keys() & {"flat", "unsettled", "indeterminate"}:
         sentence = "No controller keeps spacing errors from growing down the platoon. " + sentence
     collided = [lab for lab, m in items if m["safety"]["collisions"]]
     if collided:
@@ -478,7 +500,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     overlapping = [lab for lab, m in items if m["safety"].get("overlap_steps")]
     if overlapping:
         sentence += f" Vehicles overlap (gap ≤ 0) under {', '.join(overlapping)}."
-    sentence += "".join(_unreached_text(m, lab) for lab, m in items)
+    sentence += "".join(_unsettled_text(m, lab) for lab, m in items)
     return sentence
 
 

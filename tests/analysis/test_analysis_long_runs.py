@@ -99,20 +99,29 @@ def test_a_corrupt_row_group_is_a_clear_error_not_a_traceback(tmp_path):
     assert main(["report", str(res.path)]) == 2
 
 
-def test_followers_the_disturbance_did_not_reach_are_named(tmp_path):
-    # a leader sinusoid travels down 40 compositional followers slowly: after 8 s the last
-    # ones have not moved (errors far below the 1e-6 m floor); the growth class covers the
-    # followers reached and the headline says so
-    exp = _exp(40, 8.0, initial={"spacing_error_m": [0.0] * 40})
-    m = simulate(exp, tmp_path / "short").metrics
-    ss = m["string_stability"]
-    k = ss["unreached_from_vehicle"]
-    assert k is not None and 2 < k < 40
-    peaks = [r["peak_abs_error_m"] for r in ss["per_vehicle"]]
-    assert all(p <= 1e-6 for p in peaks[k - 1:]) and peaks[k - 2] > 1e-6
-    assert ss["growth"]["followers"] == k - 1
-    text = report._run_headline("short", m)
-    assert f"did not reach followers {k}..39" in text and f"covers followers 1..{k - 1}" in text
-    full = simulate(_exp(5, 8.0, initial={"spacing_error_m": [0.0] * 5}), tmp_path / "few")
-    assert full.metrics["string_stability"]["unreached_from_vehicle"] is None
-    assert "did not reach" not in report._run_headline("few", full.metrics)
+def test_followers_a_travelling_disturbance_had_not_settled_in_are_named(tmp_path):
+    # a 0.1 Hz leader oscillation travels down 40 compositional followers: after 60 s the
+    # errors of the last ones are still growing (or zero); after 400 s all have settled
+    res = simulate(_exp(40, 60.0, initial={"spacing_error_m": [0.0] * 40}), tmp_path / "a")
+    ss = res.metrics["string_stability"]
+    k = ss["growth"]["settled_followers"] + 1  # the first follower not settled
+    assert ss["growth"]["followers"] == k - 1  # no growth seen: judged on the settled ones
+    assert 2 < k < 39
+    # independently, from the trajectories: second-half peak vs first-half peak
+    traj = res.trajectories
+    t_mid = (traj.time_s.min() + traj.time_s.max()) / 2
+    def halves(i):
+        e = traj[traj.vehicle == i]
+        return (e[e.time_s < t_mid].spacing_error_m.abs().max(),
+                e.spacing_error_m.abs().max())
+    growing = [b > 1.05 * a and b > 1e-6 for a, b in map(halves, range(1, 40))]
+    quiet = [b <= 1e-6 for _, b in map(halves, range(1, 40))]
+    assert growing[k - 1] and not growing[k - 2] and not quiet[k - 2]
+    assert all(g or q for g, q in zip(growing[k - 1:], quiet[k - 1:], strict=True))
+    text = report._run_headline("short", res.metrics)
+    assert "cannot be judged yet" in text
+    assert f"followers {k}..39 were still growing" in text and f"1..{k - 1}" in text
+    long_run = simulate(_exp(40, 400.0, initial={"spacing_error_m": [0.0] * 40}),
+                        tmp_path / "b")
+    assert long_run.metrics["string_stability"]["growth"]["settled_followers"] == 39
+    assert "levels off within the platoon" in report._run_headline("long", long_run.metrics)
