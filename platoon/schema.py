@@ -36,6 +36,12 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise InputError("is a directory, expected a TOML file", file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"not valid TOML ({exc})", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                         f"{exc.start}); TOML files must be UTF-8: save it as UTF-8",
+                         file=str(path)) from None
+    except PermissionError:
+        raise InputError("cannot be read (permission denied)", file=str(path)) from None
 
 
 def _type_name(tp: Any) -> str:
