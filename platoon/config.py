@@ -38,6 +38,21 @@ TOPOLOGIES = ("predecessor", "bidirectional", "lookahead", "leader-predecessor",
 OPERATOR_KINDS = ("linear", "saturated", "time-varying", "delayed", "gps")
 LEADER_PROFILES = ("constant", "step", "sinusoid", "chirp", "braking", "csv", "traffic")
 
+#: Seeds are SUMO's ``--seed`` (a signed 32-bit integer) and numpy's: 0 .. 2**31 - 1.
+SEED_MAX = 2**31 - 1
+#: Sanity bounds: values beyond these are not a vehicle platoon (and would lose the
+#: resolution of the float64 state or allocate absurd arrays before any resource estimate).
+#: Platoons this large are refused outright; the documented, overridable limits on run size
+#: are in :mod:`platoon.preflight`.
+SIZE_MAX = 10_000_000
+SPEED_MAX_MPS = 200.0  # 720 km/h
+LENGTH_MAX_M = 100.0
+ACCEL_MAX_MPS2 = 100.0  # 10 g
+DISTANCE_MAX_M = 1e5  # any gap, spacing or position offset: 100 km
+#: A run name becomes a directory name: one safe path component (unicode letters allowed).
+NAME_PATTERN = r"[^\W_][\w.+-]*"
+NAME_MAX_CHARS = 200
+
 
 @dataclass(frozen=True)
 class PlatoonSpec:
@@ -253,6 +268,10 @@ def load_experiment(path: str | Path, overrides: dict | None = None) -> Experime
     """
     path = Path(path)
     data = read_toml(path)
+    if not data:
+        raise InputError("is empty: an experiment file needs at least a name and the tables "
+                         "it changes (see sumo_scenarios/experiments/ for examples); an empty "
+                         "file would silently run 60 s on defaults", file=str(path))
     if overrides:
         data = merge_tables(data, overrides)
     data.setdefault("base_dir", str(path.resolve().parent))
@@ -294,6 +313,13 @@ def _multiple_of_step(file: str, name: str, value: float, step: float) -> None:
         )
 
 
+def _shorter_than_run(file: str, name: str, value: float, duration_s: float) -> None:
+    if value >= duration_s:
+        raise InputError(f"{value!r} is not allowed: not shorter than the run (duration_s = "
+                         f"{duration_s!r}), so nothing would ever arrive; use a value < "
+                         "duration_s", file=file, field=name)
+
+
 def _check_length(file: str, name: str, arr: tuple | None, n: int) -> None:
     """An optional per-vehicle list must have one entry per vehicle."""
     if arr is not None and len(arr) != n:
@@ -301,8 +327,84 @@ def _check_length(file: str, name: str, arr: tuple | None, n: int) -> None:
                          file=file, field=name)
 
 
+def check_name(name: object, file: str | None, field_name: str) -> None:
+    """Refuse a name that would not be one safe file name (it becomes a directory).
+
+    Allowed: letters (unicode included), digits and ``. _ + -``, starting with a letter or
+    digit, at most :data:`NAME_MAX_CHARS` characters — so no ``/``, no ``..``, no empty name.
+    """
+    import re
+
+    if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name) \
+            or len(name) > NAME_MAX_CHARS:
+        raise InputError(
+            f"{name!r} is not allowed: the name becomes a directory, so it must be one file "
+            f"name of letters, digits and . _ + - (starting with a letter or digit, at most "
+            f"{NAME_MAX_CHARS} characters; no '/', no '..', not empty); use --out to choose "
+            "where it is written", file=file, field=field_name)
+
+
+def _check_seed(file: str, name: str, seed: int | None) -> None:
+    if seed is not None and not 0 <= seed <= SEED_MAX:
+        raise InputError(f"{seed!r} is not allowed; a seed is an integer in 0..{SEED_MAX} "
+                         "(SUMO's --seed is a 32-bit integer)", file=file, field=name)
+
+
+def _at_most(file: str, name: str, value: Number | None, limit: float, what: str) -> None:
+    """Refuse magnitudes beyond a sanity bound (``what`` says why it is nonsense)."""
+    if value is None:
+        return
+    arr = np.abs(np.asarray(value, dtype=float))
+    if arr.size and float(arr.max()) > limit:
+        raise InputError(f"{value!r} is not allowed; must be at most {limit:g} in magnitude "
+                         f"({what})", file=file, field=name)
+
+
+def _check_sanity(exp: Experiment, file: str) -> None:
+    """Values a careful user would call nonsense: refused before any array is allocated."""
+    check_name(exp.name, file, "name")
+    n = exp.platoon.size
+    if n > SIZE_MAX:
+        raise InputError(f"{n!r} is not allowed; a platoon has at most {SIZE_MAX:,} vehicles "
+                         "(and runs above the resource limits need --allow-large)", file=file,
+                         field="platoon.size")
+    _check_seed(file, "seed", exp.seed)
+    _check_seed(file, "comms.seed", exp.comms.seed)
+    for label in ("L1", "L2"):
+        _check_seed(file, f"controller.{label}.seed", getattr(exp.controller, label).seed)
+    p, ini, lead = exp.platoon, exp.initial, exp.leader
+    speed = f"at most {SPEED_MAX_MPS:g} m/s = {SPEED_MAX_MPS * 3.6:g} km/h for a road vehicle"
+    dist = f"{DISTANCE_MAX_M / 1000:g} km; farther apart is not a platoon"
+    for name, value, limit, why in (
+        ("platoon.length_m", p.length_m, LENGTH_MAX_M, "a vehicle length in metres"),
+        ("platoon.accel_max_mps2", p.accel_max_mps2, ACCEL_MAX_MPS2, "10 g"),
+        ("platoon.decel_max_mps2", p.decel_max_mps2, ACCEL_MAX_MPS2, "10 g"),
+        ("platoon.spacing_m", p.spacing_m, DISTANCE_MAX_M, dist),
+        ("platoon.min_gap_m", p.min_gap_m, DISTANCE_MAX_M, dist),
+        ("initial.speed_mps", ini.speed_mps, SPEED_MAX_MPS, speed),
+        ("initial.speeds_mps", ini.speeds_mps, SPEED_MAX_MPS, speed),
+        ("initial.spacing_error_m", ini.spacing_error_m, DISTANCE_MAX_M, dist),
+        ("initial.leader_position_m", ini.leader_position_m, 100 * DISTANCE_MAX_M,
+         "10000 km; positions that large lose their float64 resolution"),
+        ("leader.speed_mps", lead.speed_mps, SPEED_MAX_MPS, speed),
+        ("leader.step_to_mps", lead.step_to_mps, SPEED_MAX_MPS, speed),
+        ("leader.amplitude_mps", lead.amplitude_mps, SPEED_MAX_MPS, speed),
+        ("leader.decel_mps2", lead.decel_mps2, ACCEL_MAX_MPS2, "10 g"),
+    ):
+        _at_most(file, name, value, limit, why)
+    if ini.positions_m is not None:
+        spread = max(ini.positions_m) - min(ini.positions_m)
+        if abs(max(ini.positions_m, key=abs)) > 100 * DISTANCE_MAX_M or \
+                spread > DISTANCE_MAX_M * max(1, n):
+            raise InputError(f"spans {spread:g} m; positions must lie within "
+                             f"{100 * DISTANCE_MAX_M / 1000:g} km and the platoon within "
+                             f"{DISTANCE_MAX_M / 1000:g} km per vehicle", file=file,
+                             field="initial.positions_m")
+
+
 def validate(exp: Experiment, file: str) -> None:
     """Cross-field checks that the types alone cannot express."""
+    _check_sanity(exp, file)
     _positive(file, "duration_s", exp.duration_s)
     _positive(file, "step_s", exp.step_s)
     if exp.step_s > exp.duration_s:
@@ -351,6 +453,18 @@ def validate(exp: Experiment, file: str) -> None:
     _positive(file, "leader.speed_mps", lead.speed_mps, allow_zero=True)
     _positive(file, "leader.frequency_hz", lead.frequency_hz)
     _positive(file, "leader.decel_mps2", lead.decel_mps2)
+    _positive(file, "leader.start_s", lead.start_s, allow_zero=True)
+    _positive(file, "leader.amplitude_mps", lead.amplitude_mps, allow_zero=True)
+    if lead.step_to_mps is not None:
+        _positive(file, "leader.step_to_mps", lead.step_to_mps, allow_zero=True)
+    if lead.frequency_end_hz is not None:
+        _positive(file, "leader.frequency_end_hz", lead.frequency_end_hz)
+    if lead.profile in ("step", "sinusoid", "chirp", "braking") \
+            and lead.start_s >= exp.duration_s:
+        raise InputError(
+            f"{lead.start_s!r} is not allowed: the {lead.profile} starts at or after the end "
+            f"of the run (duration_s = {exp.duration_s!r}); use start_s < duration_s",
+            file=file, field="leader.start_s")
     ctl = exp.controller
     for label in ("L1", "L2"):
         op: OperatorSpec = getattr(ctl, label)
@@ -368,6 +482,7 @@ def validate(exp: Experiment, file: str) -> None:
                              field=f"{f}.omega_min")
         if op.kind == "delayed":
             _positive(file, f"{f}.delay_s", op.delay_s)
+            _shorter_than_run(file, f"{f}.delay_s", op.delay_s, exp.duration_s)
             if op.delay_s < exp.step_s - 1e-12:
                 raise InputError(
                     f"{op.delay_s!r} is shorter than step_s = {exp.step_s!r}: the step must not "
@@ -401,9 +516,12 @@ def validate(exp: Experiment, file: str) -> None:
         raise InputError(f"{com.loss!r} is not allowed; must be in [0, 1)", file=file,
                          field="comms.loss")
     _positive(file, "comms.delay_s", com.delay_s, allow_zero=True)
+    _shorter_than_run(file, "comms.delay_s", com.delay_s, exp.duration_s)
     _multiple_of_step(file, "comms.delay_s", com.delay_s, exp.step_s)
     if com.beacon_interval_s is not None:
         _positive(file, "comms.beacon_interval_s", com.beacon_interval_s)
+        _shorter_than_run(file, "comms.beacon_interval_s", com.beacon_interval_s,
+                          exp.duration_s)
         _multiple_of_step(file, "comms.beacon_interval_s", com.beacon_interval_s, exp.step_s)
     _positive(file, "sensing.position_noise_m", exp.sensing.position_noise_m, allow_zero=True)
     _positive(file, "sensing.speed_noise_mps", exp.sensing.speed_noise_mps, allow_zero=True)

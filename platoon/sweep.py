@@ -391,12 +391,12 @@ def load_sweep(path: str | Path) -> Sweep:
         Unknown keys or fields, empty or conflicting axes, a value the experiment schema
         refuses (naming the sweep file, the run and the field), a missing base file.
     """
-    from platoon.config import experiment_from_dict, to_dict
+    from platoon.config import check_name, experiment_from_dict, to_dict
 
     path = Path(path)
     file = str(path)
     data = read_toml(path)
-    text = path.read_text()
+    text = path.read_text(encoding="utf-8")  # read_toml refused anything that is not UTF-8
     spec: SweepFileSpec = Loader(file).load(SweepFileSpec, data, "")
     here = path.resolve().parent
 
@@ -472,9 +472,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise InputError("nothing to sweep: give a [grid] or [zip] table (or repetitions > 1)",
                          file=file)
     name = spec.name or path.stem
-    if not re.fullmatch(r"[A-Za-z0-9._+-]+", name):
-        raise InputError(f"{name!r} is not allowed; use letters, digits and . _ + -", file=file,
-                         field="name")
+    check_name(name, file, "name")
     master = spec.seed if spec.seed is not None else base.get("seed", 0)
     if not isinstance(master, int) or isinstance(master, bool):
         raise InputError(f"expected an integer, got {master!r}", file=file, field="base.seed")
