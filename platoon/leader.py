@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from platoon.config import Experiment, LeaderSpec
+from platoon.config import SPEED_MAX_MPS, Experiment, LeaderSpec
 from platoon.errors import InputError
 
 
@@ -162,23 +162,61 @@ def leader_profile(exp: Experiment) -> LeaderProfile:
 def _read_speed_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     import pandas as pd
 
+    where = str(path)
     try:
         df = pd.read_csv(path)
     except FileNotFoundError:
-        raise InputError("file not found", file=str(path), field="leader.file") from None
+        raise InputError("file not found", file=where, field="leader.file") from None
+    except IsADirectoryError:
+        raise InputError("is a directory, expected a CSV file", file=where,
+                         field="leader.file") from None
+    except UnicodeDecodeError:
+        raise InputError("is not UTF-8 text; save the CSV as UTF-8", file=where) from None
     except Exception as exc:  # pandas raises several parser errors
-        raise InputError(f"not a readable CSV ({exc})", file=str(path)) from None
+        raise InputError(f"not a readable CSV ({_one_line(exc)})", file=where) from None
     missing = {"time_s", "speed_mps"} - set(df.columns)
     if missing:
         raise InputError(
             f"missing column(s) {', '.join(sorted(missing))}; expected time_s,speed_mps",
-            file=str(path),
+            file=where,
         )
-    t = df["time_s"].to_numpy(float)
-    v = df["speed_mps"].to_numpy(float)
-    if len(t) < 2 or np.any(np.diff(t) <= 0) or not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise InputError(
-            "time_s must increase strictly (>= 2 rows) and speed_mps be finite and >= 0",
-            file=str(path),
-        )
+    t = _numeric_column(df, "time_s", where)
+    v = _numeric_column(df, "speed_mps", where)
+    if len(t) < 2:
+        raise InputError(f"has {len(t)} data row(s); a leader profile needs >= 2 rows of "
+                         "time_s,speed_mps", file=where)
+    for name, col in (("time_s", t), ("speed_mps", v)):
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size:
+            raise InputError(f"column {name}, data row {bad[0] + 1}: {col[bad[0]]!r} is not "
+                             "allowed; every value must be a finite number", file=where)
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"column time_s, data row {k + 2}: {t[k + 1]!r} after {t[k]!r}; "
+                         "time_s must increase strictly", file=where)
+    bad = np.flatnonzero((v < 0) | (v > SPEED_MAX_MPS))
+    if bad.size:
+        raise InputError(f"column speed_mps, data row {bad[0] + 1}: {v[bad[0]]!r} is not "
+                         f"allowed; speeds must lie in 0..{SPEED_MAX_MPS:g} m/s", file=where)
     return t, v
+
+
+def _numeric_column(df, name: str, where: str) -> np.ndarray:
+    """A CSV column as floats; text in it names the row and the value."""
+    import pandas as pd
+
+    col = pd.to_numeric(df[name], errors="coerce")
+    bad = np.flatnonzero(col.isna().to_numpy() & df[name].notna().to_numpy())
+    if bad.size:
+        raise InputError(f"column {name}, data row {bad[0] + 1}: {df[name].iloc[bad[0]]!r} is "
+                         "not a number", file=where)
+    if col.isna().any():
+        k = int(np.flatnonzero(col.isna().to_numpy())[0])
+        raise InputError(f"column {name}, data row {k + 1}: empty or NaN; every value must be "
+                         "a finite number", file=where)
+    return col.to_numpy(float)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
