@@ -108,6 +108,11 @@ def _summary(res) -> None:
 
     row = summary_row(res.metrics)
     print(f"{res.path}: status {res.status}")
+    if res.status == "diverged":
+        d = res.metrics.get("diverged", {})
+        print(f"  diverged at t = {d.get('time_s', float('nan')):.4g} s, vehicle "
+              f"{d.get('vehicle')}: {d.get('reason')}; the metrics cover the run up to then")
+        row = {k: v for k, v in row.items() if k != "growth"}
     for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
         if row.get(key) is not None:
             print(f"  {key}: {row[key]}")

@@ -67,8 +67,11 @@ img{max-width:100%;margin:0.5em 0}
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
+    from platoon.rundir import file_mode
+
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
@@ -140,7 +143,7 @@ def _metrics_of(run: Run) -> dict[str, Any]:
     except InputError:  # not the runner's layout, or no platoon size in the config
         metrics = run_metrics(run.trajectories, run.config, run.events)
     if run.metrics:
-        for key in ("status", "wall_time_s", "platoon_version", "sumo_version"):
+        for key in ("status", "wall_time_s", "platoon_version", "sumo_version", "diverged"):
             if run.metrics.get(key) is not None:
                 metrics[key] = run.metrics[key]
     return metrics
@@ -397,7 +400,21 @@ def _run_label(run: Run, metrics: dict[str, Any]) -> str:
     return f"{run.label} ({what})" if what else run.label
 
 
+def _diverged_text(label: str, metrics: dict[str, Any]) -> str | None:
+    """The headline of a run stopped by divergence (no string-stability verdict)."""
+    if metrics.get("status") != "diverged":
+        return None
+    d = metrics.get("diverged") or {}
+    t = d.get("time_s")
+    when = f" at t = {t:.4g} s" if isinstance(t, (int, float)) else ""
+    return (f"{label}: the law diverged{when} (vehicle {d.get('vehicle', '?')}: "
+            f"{d.get('reason', 'non-finite or runaway state')}) and the run was stopped; no "
+            "string-stability verdict, the figures cover the run up to then.")
+
+
 def _run_headline(label: str, metrics: dict[str, Any]) -> str:
+    if (stopped := _diverged_text(label, metrics)) is not None:
+        return stopped
     ss = metrics["string_stability"]
     h2t = ss["head_to_tail_ratio_linf"]
     verdict = "strictly L2 string stable" if ss["strict_l2"] else "not strictly L2 string stable"
@@ -459,9 +476,11 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     """
     groups: dict[str, list[str]] = {}
     order = {"flat": 0, "levels": 1, "polynomial": 2, "geometric": 3, "unsettled": 4,
-             "indeterminate": 5}
+             "indeterminate": 5, "diverged": 6}
 
     def group(m: dict[str, Any]) -> str:
+        if m.get("status") == "diverged":
+            return "diverged"
         ss = m["string_stability"]
         cls, h2t = ss["growth"]["class"], ss["head_to_tail_ratio_linf"]
         if _not_judged(m):
@@ -489,6 +508,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
         "geometric": "grow geometrically under",
         "unsettled": "cannot be judged yet (still travelling down the platoon) under",
         "indeterminate": "have no growth class (too few vehicles) under",
+        "diverged": "diverged (run stopped, no verdict) under",
     }
     clauses = [f"{phrases[k]} {' and '.join(v)}" for k, v in groups.items()]
     sentence = "Spacing errors " + "; ".join(clauses) + "."

@@ -62,10 +62,11 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             integrator=exp.ideal.integrator, lag_s=exp.actuation.lag_s,
             leader_state=leader_state, ids=tuple(exp.platoon.ids),
         )
+    from platoon.preflight import with_partial_outputs
     from platoon.sumo import SumoPlant
     from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for
 
-    return SumoPlant(sumo_setup(exp, file, out_dir))
+    return SumoPlant(with_partial_outputs(sumo_setup(exp, file, out_dir)))
 
 
 def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
@@ -118,6 +119,7 @@ def simulate(
     started = time.perf_counter()
     logger = None
     status = "ok"
+    diverged = None
     try:
         with plant:
             try:
@@ -177,6 +179,9 @@ def simulate(
                 if new is None:
                     status = plant.status
                     break
+                if (diverged := _diverged(t, new, raw, spacing, plant, exp)) is not None:
+                    status = "diverged"
+                    break
                 snap = new
             if bar is not None:
                 bar.close()
@@ -184,10 +189,12 @@ def simulate(
     except BaseException:
         if logger is not None:
             logger.abort()
+        rd.drop_partials(out_dir)
         raise
     finally:
         if out_dir.is_dir() and (out_dir / rd.CONFIG).exists():
             rd.write_events(out_dir / rd.EVENTS, plant.events)
+    rd.publish_partials(out_dir)  # SUMO's own outputs, complete now that SUMO has closed
     wall = time.perf_counter() - started
     metrics = _metrics(out_dir, exp)
     metrics.update(
@@ -195,12 +202,26 @@ def simulate(
         wall_time_s=wall,
         platoon_version=__version__,
         sumo_version=getattr(plant, "version", None) or None,
+        diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
     )
     metrics = {k: v for k, v in metrics.items() if v is not None}
     rd.write_json(out_dir / rd.METRICS, metrics)
     if exp.output.report:
         _report(out_dir)
     return RunResult(out_dir, status, metrics)
+
+
+def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
+              exp: Experiment):
+    """The divergence of the step that started at ``t`` (recorded as an event), or None."""
+    from platoon.divergence import divergence
+    from platoon.plant import Event
+
+    found = divergence(t, new.position_m, new.speed_mps, raw, new.gap_m - spacing)
+    if found is not None:
+        who = exp.platoon.ids[found.vehicle]
+        plant.events.append(Event(float(t), "diverged", who, "", found.reason))
+    return found
 
 
 def _metrics(out_dir: Path, exp: Experiment) -> dict:

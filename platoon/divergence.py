@@ -1,0 +1,95 @@
+"""Divergence: a law whose states or commands leave every physical range stops the run.
+
+A law that diverges (too large gains for the integrator step, an unstable configuration)
+produces non-finite or runaway numbers; without a check, a run would end ``ok`` and its
+metrics would carry ``Infinity`` or errors of 1e10 m judged "bounded".  The runner calls
+:func:`divergence` once per step; the first step it names ends the run with
+``status = "diverged"`` and a ``diverged`` event.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Runaway thresholds: far beyond any vehicle (config refuses speeds above 200 m/s, gaps
+#: above 100 km and vehicle limits above 10 g), so a finite law on a sane state never
+#: reaches them.
+RUNAWAY_SPEED_MPS = 1e3
+RUNAWAY_ERROR_M = 1e6
+RUNAWAY_COMMAND_MPS2 = 1e6
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Where and why a run diverged."""
+
+    time_s: float
+    vehicle: int
+    reason: str
+
+    def as_metrics(self, ids: tuple[str, ...] | None = None) -> dict:
+        """The ``diverged`` entry of ``metrics.json``."""
+        who = ids[self.vehicle] if ids else str(self.vehicle)
+        return {"time_s": float(self.time_s), "vehicle": who, "reason": self.reason}
+
+
+def _first_bad(name: str, values: np.ndarray, limit: float, unit: str) -> tuple[int, str] | None:
+    values = np.asarray(values, dtype=float)
+    finite = np.isfinite(values)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        return i, f"{name} is {float(values[i])!r}"
+    over = np.abs(values) > limit
+    if over.any():
+        i = int(np.flatnonzero(over)[0])
+        return i, f"|{name}| = {abs(values[i]):.3g} {unit} exceeds {limit:g} {unit}"
+    return None
+
+
+def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
+               command_mps2: np.ndarray, spacing_error_m: np.ndarray | None = None
+               ) -> Divergence | None:
+    """The first sign of divergence in one step, or ``None``.
+
+    Parameters
+    ----------
+    time_s : the time the step starts.
+    position_m, speed_mps : the state the step ends in, shape (n,).
+    command_mps2 : the law's (unsaturated) command over the step, shape (n,); the
+        leader's entry is ignored.
+    spacing_error_m : optional, shape (n,) (non-finite entries, unknown gaps, are ignored).
+
+    Returns
+    -------
+    Divergence or None
+        Non-finite positions, speeds or commands, or a speed, spacing error or command
+        beyond :data:`RUNAWAY_SPEED_MPS`, :data:`RUNAWAY_ERROR_M`,
+        :data:`RUNAWAY_COMMAND_MPS2`.
+    """
+    pos = np.asarray(position_m, dtype=float)
+    speed = np.asarray(speed_mps, dtype=float)
+    command = np.asarray(command_mps2, dtype=float)
+    # fast path (every step of every run): a NaN makes a max compare False
+    if (np.isfinite(pos.sum()) and np.abs(speed).max() <= RUNAWAY_SPEED_MPS
+            and (command.size < 2 or np.abs(command[1:]).max() <= RUNAWAY_COMMAND_MPS2)
+            and (spacing_error_m is None
+                 or not np.fmax.reduce(np.abs(spacing_error_m)) > RUNAWAY_ERROR_M)):
+        return None
+    if not np.isfinite(pos).all():
+        i = int(np.flatnonzero(~np.isfinite(pos))[0])
+        return Divergence(time_s, i, f"position is {float(pos[i])!r}")
+    cmd = command.copy()
+    cmd[0] = 0.0  # the leader follows its profile (NaN when SUMO drives it)
+    checks = [("speed", speed, RUNAWAY_SPEED_MPS, "m/s"),
+              ("command", cmd, RUNAWAY_COMMAND_MPS2, "m/s^2")]
+    if spacing_error_m is not None:
+        err = np.array(spacing_error_m, dtype=float)
+        err[~np.isfinite(err)] = 0.0  # an unknown gap (the leader's, a lost member) is no sign
+        checks.append(("spacing error", err, RUNAWAY_ERROR_M, "m"))
+    for name, values, limit, unit in checks:
+        bad = _first_bad(name, values, limit, unit)
+        if bad is not None:
+            return Divergence(time_s, bad[0], bad[1])
+    return None
