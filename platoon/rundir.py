@@ -44,11 +44,38 @@ COLUMNS = (
 EVENT_COLUMNS = ("time_s", "kind", "vehicle", "other", "detail")
 
 
+#: Suffix of SUMO's own output files while SUMO writes them (renamed on a clean end).
+PARTIAL_SUFFIX = ".partial"
+
+
+def file_mode() -> int:
+    """The mode a new file gets from ``open()`` under the current umask (0o666 & ~umask).
+
+    ``tempfile.mkstemp`` creates 0600 files whatever the umask; the run directory's files
+    are given this mode instead, so every output has the same permissions.
+    """
+    mask = None
+    try:  # Linux: read it without changing it (os.umask would race other threads)
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    mask = int(line.split()[1], 8)
+                    break
+    except (OSError, ValueError):
+        pass
+    if mask is None:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename (the file
+    gets the umask's mode, like any other new file)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -68,7 +95,46 @@ def write_toml(path: Path, data: dict) -> None:
 
 
 def write_json(path: Path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True, default=_jsonable) + "\n")
+    """Strict JSON (RFC 8259): a non-finite number (a diverged run's metrics) is written as
+    ``null``, never as ``NaN`` or ``Infinity``."""
+    text = json.dumps(strict_json(data), indent=2, sort_keys=True, default=_jsonable,
+                      allow_nan=False)
+    atomic_write_text(path, text + "\n")
+
+
+def strict_json(obj):
+    """``obj`` with every non-finite float (numpy ones included) replaced by ``None``."""
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def partial_name(path: Path) -> Path:
+    """The hidden temporary name SUMO writes ``path`` under until the run ends cleanly."""
+    path = Path(path)
+    return path.with_name(f".{path.name}{PARTIAL_SUFFIX}")
+
+
+def publish_partials(run_dir: Path) -> None:
+    """Rename every finished SUMO output (``.NAME.partial``) to its final name ``NAME``."""
+    for tmp in Path(run_dir).glob(f".*{PARTIAL_SUFFIX}"):
+        final = tmp.with_name(tmp.name[1:-len(PARTIAL_SUFFIX)])
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, final)
+
+
+def drop_partials(run_dir: Path) -> None:
+    """Delete the temporary outputs of a run that did not end cleanly."""
+    for tmp in Path(run_dir).glob(f".*{PARTIAL_SUFFIX}"):
+        tmp.unlink(missing_ok=True)
 
 
 def _jsonable(obj):
@@ -181,6 +247,7 @@ class TrajectoryLogger:
         self._flush()
         self._writer.close()
         self._writer = None
+        os.chmod(self._tmp, file_mode())
         os.replace(self._tmp, self.path)
 
     def abort(self) -> None:
