@@ -7,7 +7,11 @@ exit status 2 — never a traceback.
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import signal
 import sys
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,11 +34,17 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--overwrite", action="store_true",
                        help="replace an existing, non-empty output directory")
 
+    def large(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--allow-large", action="store_true", dest="allow_large",
+                       help="run even when the resource estimate exceeds the documented "
+                            "limits (README: Resource limits)")
+
     p = sub.add_parser("run", help="run one experiment")
     p.add_argument("experiment", type=Path, help="experiment TOML file")
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>)")
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
     common(p)
+    large(p)
 
     p = sub.add_parser("compare", help="one experiment, several controllers, one report")
     p.add_argument("experiment", type=Path)
@@ -43,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
     common(p)
+    large(p)
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
     p.add_argument("dirs", type=Path, nargs="+")
@@ -68,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-failed", action="store_true",
                    help="redo failed, timed-out and crashed runs")
     p.add_argument("--quiet", action="store_true")
+    large(p)
     return parser
 
 
@@ -87,17 +99,71 @@ def _out_dir(path: Path | None, default: str, overwrite: bool) -> Path:
             "--overwrite (nothing was changed)",
             file=str(out),
         )
+    check_writable(out, "--out" if path is not None else None)
     return out
 
 
+def check_writable(out: Path, field: str | None = None) -> None:
+    """Refuse an output directory that cannot be created or written (before anything runs).
+
+    The nearest existing ancestor of ``out`` (``out`` itself when it exists) must be a
+    directory this user may write into.
+    """
+    probe = out.absolute()
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"cannot create {str(out)!r}: {str(probe)!r} is not a directory",
+                         file=str(out), field=field)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = "the output directory" if probe == out.absolute() else f"its parent {str(probe)!r}"
+        raise InputError(f"cannot write here: {what} is not writable by this user (permission "
+                         "denied); choose another --out", file=str(out), field=field)
+
+
+def replacing(out: Path, overwrite: bool) -> tuple[Path, bool]:
+    """Where to write a run that ``--overwrite`` replaces: a fresh hidden sibling of ``out``
+    (swapped in by :func:`swap_in` when the run ends), or ``out`` itself.
+
+    So ``--overwrite`` replaces the directory's whole contents — no stale report.html of the
+    old run beside the new data — and the old run survives a refused or failed new one.
+    """
+    if overwrite and out.is_dir() and any(out.iterdir()):
+        return out.with_name(f".{out.name}.new-{uuid.uuid4().hex[:8]}"), True
+    return out, False
+
+
+def swap_in(new: Path, out: Path) -> None:
+    """Put the finished ``new`` directory in the place of ``out`` (old contents deleted)."""
+    old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
+    os.replace(out, old)
+    os.replace(new, out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
 def _cmd_run(args) -> int:
+    import dataclasses
+
     from platoon.config import load_experiment
+    from platoon.preflight import check_run
     from platoon.runner import simulate
 
     over = {"plant": args.plant} if args.plant else None
     exp = load_experiment(args.experiment, over)
     out = _out_dir(args.out, exp.name, args.overwrite)
-    res = simulate(exp, out, file=str(args.experiment), quiet=args.quiet)
+    check_run(exp, str(args.experiment), allow_large=args.allow_large)
+    target, swap = replacing(out, args.overwrite)
+    try:
+        res = simulate(exp, target, file=str(args.experiment), quiet=args.quiet)
+    except BaseException:
+        if swap:
+            shutil.rmtree(target, ignore_errors=True)
+        raise
+    if swap:
+        swap_in(target, out)
+        res = dataclasses.replace(res, path=out)
     if not args.quiet:
         _summary(res)
     return 0
@@ -126,7 +192,7 @@ def _cmd_compare(args) -> int:
     over = {"plant": args.plant} if args.plant else None
     protocols = [p.strip() for p in args.controllers.split(",") if p.strip()]
     report = compare(args.experiment, protocols, args.out, overrides=over,
-                     overwrite=args.overwrite, quiet=args.quiet)
+                     overwrite=args.overwrite, quiet=args.quiet, allow_large=args.allow_large)
     if not args.quiet:
         print(f"comparison report: {report}")
     return 0
@@ -178,17 +244,55 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    previous = _terminate_as_interrupt()
     try:
         return COMMANDS[args.command](args)
     except InputError as exc:
-        print(f"platoon: error: {exc}", file=sys.stderr)
+        print(message_block("platoon: error: ", str(exc)), file=sys.stderr)
         return 2
     except SimulationError as exc:
-        print(f"platoon: simulation failed: {exc}", file=sys.stderr)
+        print(message_block("platoon: simulation failed: ", str(exc)), file=sys.stderr)
         return 1
+    except Terminated:
+        print("platoon: terminated (SIGTERM); temporary files removed", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("platoon: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # an output that cannot be written: disk full, permissions...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"platoon: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2 if isinstance(exc, (PermissionError, FileNotFoundError)) else 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that every ``finally`` (SUMO's temporary
+    directory, the logger's temporary file, a sweep's child processes) cleans up."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def _terminate_as_interrupt():
+    """Turn SIGTERM into :class:`Terminated` for the duration of a command (main thread
+    only); returns the previous handler (None when it could not be installed)."""
+    try:
+        return signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread (e.g. called from a worker)
+        return None
+
+
+def message_block(head: str, text: str) -> str:
+    """One line for the tool's own message; any further text (SUMO's own output) follows as
+    an indented block below it, never in place of that line."""
+    first, *rest = text.strip().splitlines() or [""]
+    lines = [head + first]
+    lines += ["    " + line for line in rest if line.strip()]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

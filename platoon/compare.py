@@ -17,10 +17,18 @@ def compare(
     overrides: dict | None = None,
     overwrite: bool = False,
     quiet: bool = True,
+    allow_large: bool = False,
 ) -> Path:
     """Run ``experiment`` once per protocol into ``out/runs/<protocol>/`` and write
-    ``out/report.html`` and ``out/metrics.csv``; return the report's path."""
-    from platoon.cli import _out_dir
+    ``out/report.html`` and ``out/metrics.csv``; return the report's path.
+
+    Every run is checked (:func:`platoon.preflight.check_run`; ``allow_large`` overrides the
+    resource limits) before the first starts; with ``overwrite`` the old directory's whole
+    contents are replaced when the comparison has finished."""
+    import shutil
+
+    from platoon.cli import _out_dir, replacing, swap_in
+    from platoon.preflight import check_run
 
     bad = [p for p in protocols if p not in PROTOCOL_NAMES]
     if bad or not protocols:
@@ -33,13 +41,25 @@ def compare(
         raise InputError(f"{','.join(protocols)} names a protocol twice", field="--controllers")
     exp = load_experiment(experiment, overrides)
     out = _out_dir(out, f"{exp.name}-compare", overwrite)
-    run_dirs = []
-    for p in protocols:
-        res = simulate(with_protocol(exp, p), out / "runs" / p, file=str(experiment),
-                       quiet=quiet)
-        run_dirs.append(res.path)
-        if not quiet:
-            print(f"{p}: {res.status}")
-    from platoon.report import write_comparison_report
+    variants = [with_protocol(exp, p) for p in protocols]
+    for variant in variants:
+        check_run(variant, str(experiment), allow_large=allow_large)
+    target, swap = replacing(out, overwrite)
+    try:
+        run_dirs = []
+        for p, variant in zip(protocols, variants, strict=True):
+            res = simulate(variant, target / "runs" / p, file=str(experiment), quiet=quiet)
+            run_dirs.append(res.path)
+            if not quiet:
+                print(f"{p}: {res.status}")
+        from platoon.report import write_comparison_report
 
-    return write_comparison_report(run_dirs, out, labels=protocols, title=exp.name)
+        report = write_comparison_report(run_dirs, target, labels=protocols, title=exp.name)
+    except BaseException:
+        if swap:
+            shutil.rmtree(target, ignore_errors=True)
+        raise
+    if swap:
+        swap_in(target, out)
+        report = out / report.relative_to(target)
+    return report

@@ -47,10 +47,9 @@ SEED_MAX = 2**31 - 1
 SIZE_MAX = 10_000_000
 SPEED_MAX_MPS = 200.0  # 720 km/h
 LENGTH_MAX_M = 100.0
-ACCEL_MAX_MPS2 = 100.0  # 10 g
 DISTANCE_MAX_M = 1e5  # any gap, spacing or position offset: 100 km
 #: A run name becomes a directory name: one safe path component (unicode letters allowed).
-NAME_PATTERN = r"[^\W_][\w.+-]*"
+NAME_PATTERN = r"[^\W_][\w.+=-]*"
 NAME_MAX_CHARS = 200
 
 
@@ -330,7 +329,7 @@ def _check_length(file: str, name: str, arr: tuple | None, n: int) -> None:
 def check_name(name: object, file: str | None, field_name: str) -> None:
     """Refuse a name that would not be one safe file name (it becomes a directory).
 
-    Allowed: letters (unicode included), digits and ``. _ + -``, starting with a letter or
+    Allowed: letters (unicode included), digits and ``. _ + - =``, starting with a letter or
     digit, at most :data:`NAME_MAX_CHARS` characters — so no ``/``, no ``..``, no empty name.
     """
     import re
@@ -339,15 +338,22 @@ def check_name(name: object, file: str | None, field_name: str) -> None:
             or len(name) > NAME_MAX_CHARS:
         raise InputError(
             f"{name!r} is not allowed: the name becomes a directory, so it must be one file "
-            f"name of letters, digits and . _ + - (starting with a letter or digit, at most "
+            f"name of letters, digits and . _ + - = (starting with a letter or digit, at most "
             f"{NAME_MAX_CHARS} characters; no '/', no '..', not empty); use --out to choose "
             "where it is written", file=file, field=field_name)
 
 
-def _check_seed(file: str, name: str, seed: int | None) -> None:
-    if seed is not None and not 0 <= seed <= SEED_MAX:
+def _check_seed(file: str, name: str, seed: int | None, top: bool = False) -> None:
+    """The run's seed is also SUMO's ``--seed`` (0..2**31-1); the seeds of the comms and
+    operator draws are numpy's (any integer >= 0)."""
+    if seed is None:
+        return
+    if top and not 0 <= seed <= SEED_MAX:
         raise InputError(f"{seed!r} is not allowed; a seed is an integer in 0..{SEED_MAX} "
                          "(SUMO's --seed is a 32-bit integer)", file=file, field=name)
+    if seed < 0:
+        raise InputError(f"{seed!r} is not allowed; a seed is an integer >= 0", file=file,
+                         field=name)
 
 
 def _at_most(file: str, name: str, value: Number | None, limit: float, what: str) -> None:
@@ -368,7 +374,7 @@ def _check_sanity(exp: Experiment, file: str) -> None:
         raise InputError(f"{n!r} is not allowed; a platoon has at most {SIZE_MAX:,} vehicles "
                          "(and runs above the resource limits need --allow-large)", file=file,
                          field="platoon.size")
-    _check_seed(file, "seed", exp.seed)
+    _check_seed(file, "seed", exp.seed, top=True)
     _check_seed(file, "comms.seed", exp.comms.seed)
     for label in ("L1", "L2"):
         _check_seed(file, f"controller.{label}.seed", getattr(exp.controller, label).seed)
@@ -377,8 +383,6 @@ def _check_sanity(exp: Experiment, file: str) -> None:
     dist = f"{DISTANCE_MAX_M / 1000:g} km; farther apart is not a platoon"
     for name, value, limit, why in (
         ("platoon.length_m", p.length_m, LENGTH_MAX_M, "a vehicle length in metres"),
-        ("platoon.accel_max_mps2", p.accel_max_mps2, ACCEL_MAX_MPS2, "10 g"),
-        ("platoon.decel_max_mps2", p.decel_max_mps2, ACCEL_MAX_MPS2, "10 g"),
         ("platoon.spacing_m", p.spacing_m, DISTANCE_MAX_M, dist),
         ("platoon.min_gap_m", p.min_gap_m, DISTANCE_MAX_M, dist),
         ("initial.speed_mps", ini.speed_mps, SPEED_MAX_MPS, speed),
@@ -389,7 +393,6 @@ def _check_sanity(exp: Experiment, file: str) -> None:
         ("leader.speed_mps", lead.speed_mps, SPEED_MAX_MPS, speed),
         ("leader.step_to_mps", lead.step_to_mps, SPEED_MAX_MPS, speed),
         ("leader.amplitude_mps", lead.amplitude_mps, SPEED_MAX_MPS, speed),
-        ("leader.decel_mps2", lead.decel_mps2, ACCEL_MAX_MPS2, "10 g"),
     ):
         _at_most(file, name, value, limit, why)
     if ini.positions_m is not None:

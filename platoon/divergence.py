@@ -13,12 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Runaway thresholds: far beyond any vehicle (config refuses speeds above 200 m/s, gaps
-#: above 100 km and vehicle limits above 10 g), so a finite law on a sane state never
-#: reaches them.
-RUNAWAY_SPEED_MPS = 1e3
-RUNAWAY_ERROR_M = 1e6
-RUNAWAY_COMMAND_MPS2 = 1e6
+#: Runaway thresholds, where float64 numbers stop describing a platoon: at 1e12 m a
+#: position resolves only 0.1 mm.  They lie far above any vehicle (config refuses speeds
+#: above 200 m/s and gaps above 100 km) and far above the paper's demonstrations of
+#: unbounded growth on the ideal plant (the conventional law's 1e8 m in the time-varying
+#: case, with unconstrained accelerations), which must run to their end.
+RUNAWAY_SPEED_MPS = 1e10
+RUNAWAY_ERROR_M = 1e12
+RUNAWAY_COMMAND_MPS2 = 1e12
 
 
 @dataclass(frozen=True)

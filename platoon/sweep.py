@@ -106,6 +106,8 @@ from platoon.schema import Loader, read_toml
 PLAN = "plan.json"
 SWEEP_FILE = "sweep.toml"
 RESULTS = "results.parquet"
+#: The child's temporary directory inside its attempt directory (removed with it).
+CHILD_TMP = ".tmp"
 RESULT = "result.json"
 RUNS = "runs"
 LOCK = ".sweep.lock"
@@ -373,12 +375,16 @@ def make_run_id(index: int, params: dict, repetition: int, width: int = 4) -> st
     return run_id
 
 
-def load_sweep(path: str | Path) -> Sweep:
+def load_sweep(path: str | Path, *, allow_large: bool = False, preflight: bool = True) -> Sweep:
     """Read, strictly validate and expand a sweep file.
 
     Parameters
     ----------
     path : the sweep TOML file.
+    allow_large : override the per-run resource limits (``--allow-large``).
+    preflight : check every expanded run completely before returning — its leader CSV,
+        protocol, SUMO road and resource estimate (:func:`platoon.preflight.check_run`),
+        not only its schema.
 
     Returns
     -------
@@ -494,6 +500,7 @@ def load_sweep(path: str | Path) -> Sweep:
             combos.append((params, r))
     width = max(4, len(str(len(combos) - 1)))
     runs = []
+    cache: dict = {}
     for index, (params, r) in enumerate(combos):
         run_id = make_run_id(index, params, r, width)
         seed = params["seed"] if "seed" in params else run_seed(params, r, master)
@@ -505,6 +512,8 @@ def load_sweep(path: str | Path) -> Sweep:
             d["name"] = f"{name}-{run_id}"
         try:
             exp = experiment_from_dict(d, file=file)
+            if preflight:
+                _preflight(exp, file, allow_large, cache)
         except InputError as exc:
             raise _run_error(exc, file, run_id, grid, zipped, base_file) from None
         runs.append(RunSpec(index, run_id, params, r, seed, to_dict(exp)))
@@ -513,6 +522,19 @@ def load_sweep(path: str | Path) -> Sweep:
     fingerprint = hashlib.sha256(_canonical(ident).encode()).hexdigest()
     return Sweep(name, path, text, tuple(fields), tuple(runs), spec.repetitions, master,
                  spec.timeout_per_run_s, fingerprint)
+
+
+def _preflight(exp: Any, file: str, allow_large: bool, cache: dict) -> None:
+    """:func:`platoon.preflight.check_run` for one expanded run; the road and the leader
+    CSV of runs that share them are checked once."""
+    from platoon import preflight
+    from platoon.config import to_dict
+
+    preflight.check_resources(exp, file, allow_large=allow_large)
+    key = _canonical({k: v for k, v in to_dict(exp).items() if k not in ("name", "seed")})
+    if key not in cache:
+        preflight.check_run(exp, file, allow_large=allow_large)
+        cache[key] = True
 
 
 def _run_error(exc: InputError, file: str, run_id: str, grid: dict, zipped: dict,
@@ -571,11 +593,14 @@ def _flatten_metrics(metrics: dict, prefix: str = "metrics.") -> dict:
     return out
 
 
-def _child_env() -> dict:
+def _child_env(tmp: Path | None = None) -> dict:
     """The environment of a run's child: this process's, with this very ``platoon`` package
     first on ``PYTHONPATH`` (the child runs the code that launched it, whatever else is
-    installed)."""
+    installed) and, given ``tmp``, its temporary files (SUMO's) there, so that a killed
+    child leaves nothing in the system's temporary directory."""
     env = dict(os.environ)
+    if tmp is not None:
+        env["TMPDIR"] = str(tmp)
     root = str(Path(__file__).resolve().parents[1])
     rest = env.get("PYTHONPATH")
     env["PYTHONPATH"] = root + (os.pathsep + rest if rest else "")
@@ -601,6 +626,7 @@ def execute_run(task: dict) -> dict:
     """
     attempt = Path(task["attempt_dir"])
     attempt.mkdir(parents=True, exist_ok=True)
+    (attempt / CHILD_TMP).mkdir(exist_ok=True)
     request = {
         "run_id": task["run_id"],
         "out": str(attempt),
@@ -618,15 +644,19 @@ def execute_run(task: dict) -> dict:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "platoon.sweep", "--child"],
                 stdin=subprocess.PIPE, stdout=out, stderr=err, start_new_session=True,
-                env=_child_env(),
+                env=_child_env(attempt / CHILD_TMP),
             )
             _LIVE.add(proc)
         try:
             try:
                 proc.communicate(json.dumps(request).encode(), timeout=timeout)
             except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+                proc.terminate()  # lets the child remove its temporary files
+                try:
+                    proc.wait(2.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
                 status = "timeout"
                 error = f"killed after the per-run timeout of {timeout:g} s"
             code = proc.returncode
@@ -717,6 +747,9 @@ def _child_main() -> int:
     """Entry point of one run's child process: the request comes as JSON on stdin."""
     request = json.loads(sys.stdin.buffer.read())
     _die_with_parent(request.get("parent_pid"))
+    from platoon.cli import _terminate_as_interrupt
+
+    _terminate_as_interrupt()  # SIGTERM unwinds the run: SUMO's temporary files go
     try:
         from platoon.config import experiment_from_dict
         from platoon.runner import simulate
@@ -810,6 +843,7 @@ def _finish_run(out: Path, record: dict, attempt: Path) -> None:
     """Write the record into the attempt directory and rename it to ``runs/<id>``."""
     final = out / RUNS / record["run_id"]
     attempt.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(attempt / CHILD_TMP, ignore_errors=True)  # a killed child's leftovers
     rd.write_json(attempt / RESULT, record)
     if final.exists():
         trash = out / RUNS / f"{_TRASH_PREFIX}{record['run_id']}-{uuid.uuid4().hex[:8]}"
@@ -977,10 +1011,24 @@ def _abandon(client) -> None:
         pass
 
 
-def _kill_live() -> None:
+def _kill_live(grace_s: float = 2.0) -> None:
+    """Stop every running child: SIGTERM first (it removes its temporary files), SIGKILL
+    after ``grace_s``."""
     with _LIVE_LOCK:
         _STOPPING.set()
-        for proc in list(_LIVE):
+        procs = list(_LIVE)
+    for proc in procs:
+        try:
+            proc.terminate()
+        except OSError:  # pragma: no cover
+            pass
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        try:
+            proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+        if proc.poll() is None:
             try:
                 proc.kill()
             except OSError:  # pragma: no cover
@@ -997,6 +1045,7 @@ def run_sweep(
     retry_failed: bool = False,
     quiet: bool = True,
     report: bool = True,
+    allow_large: bool = False,
 ) -> SweepResult:
     """Run (or resume) a sweep; the Python face of ``platoon sweep``.
 
@@ -1012,21 +1061,26 @@ def run_sweep(
     retry_failed : also redo runs whose status is ``failed``, ``timeout`` or ``crashed``.
     quiet : no progress bar and no summary.
     report : write ``report.html`` at the end.
+    allow_large : run even runs whose resource estimate exceeds the limits.
 
     Returns
     -------
     SweepResult
     """
     t0 = time.perf_counter()
-    sweep = load_sweep(sweep_path)
     if workers is not None and workers < 1:
         raise InputError(f"{workers!r} is not allowed; must be >= 1", field="--workers")
-    if timeout_s is not None and not timeout_s > 0:
-        raise InputError(f"{timeout_s!r} is not allowed; must be > 0", field="--timeout-per-run")
+    if timeout_s is not None and not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise InputError(f"{timeout_s!r} is not allowed; must be a finite number of seconds "
+                         "> 0 (leave it out for no timeout)", field="--timeout-per-run")
+    sweep = load_sweep(sweep_path, allow_large=allow_large)
     timeout = timeout_s if timeout_s is not None else sweep.timeout_s
     out = Path(out_dir) if out_dir is not None else Path("runs") / sweep.name
     out = out.absolute()
     _check_out_dir(out, sweep)
+    from platoon.cli import check_writable
+
+    check_writable(out, "--out" if out_dir is not None else None)
     client = _connect(scheduler) if scheduler else None
     lock = None
     try:
@@ -1175,7 +1229,7 @@ def run_sweep_cli(args) -> int:
     failed, timed out or crashed (they can be redone with ``--retry-failed``)."""
     result = run_sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                        timeout_s=args.timeout, retry_failed=args.retry_failed,
-                       quiet=args.quiet)
+                       quiet=args.quiet, allow_large=getattr(args, "allow_large", False))
     return 1 if result.failed else 0
 
 
