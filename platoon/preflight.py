@@ -103,7 +103,7 @@ def _duration(seconds: float) -> str:
 
 
 def check_resources(exp: Experiment, file: str, *, allow_large: bool = False,
-                    limits: Limits = LIMITS) -> Estimate:
+                    limits: Limits | None = None) -> Estimate:
     """Refuse a run whose estimate exceeds ``limits`` (unless ``allow_large``).
 
     Parameters
@@ -125,6 +125,7 @@ def check_resources(exp: Experiment, file: str, *, allow_large: bool = False,
     est = estimate(exp)
     if allow_large:
         return est
+    limits = limits if limits is not None else LIMITS
     n, steps = exp.platoon.size, est.vehicle_steps / exp.platoon.size
     wall = f"estimated {_duration(est.wall_s)} of computing"
     checks = (
@@ -204,15 +205,17 @@ def check_road(exp: Experiment, file: str) -> None:
                          field="sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario")
     try:
         road = _read_road(setup)
-        lead = float(setup.initial_positions_m[0])
-        if lead >= road.length_m:
-            raise InputError(
-                f"the leader would start at {lead:g} m, beyond the end of the route "
-                f"({road.length_m:.2f} m): the platoon does not fit on this road; use a "
-                "longer route, fewer vehicles or a smaller spacing", field="depart_pos_m",
-                file=str(setup.scenario_file or setup.sumocfg))
     except InputError as exc:
         raise _readdress(exc, exp, file) from None
+    lead = float(setup.initial_positions_m[0])
+    if lead >= road.length_m:
+        given = exp.sumo.depart_pos_m is not None
+        raise InputError(
+            f"{exp.platoon.size} vehicles do not fit on this road: the leader would start at "
+            f"{lead:g} m, beyond the end of the route ({road.length_m:.2f} m"
+            + (f" from sumo.depart_pos_m = {exp.sumo.depart_pos_m!r}" if given else "")
+            + "); use fewer vehicles, a smaller spacing or a longer route", file=file,
+            field="sumo.depart_pos_m" if given else "platoon.size")
 
 
 def _readdress(exc: InputError, exp: Experiment, file: str) -> InputError:

@@ -255,9 +255,15 @@ def run_experiment(
     *,
     overrides: dict | None = None,
     quiet: bool = True,
+    allow_large: bool = False,
 ) -> RunResult:
     """Run an experiment (object or TOML path) into ``out_dir``; the Python face of
-    ``platoon run``."""
+    ``platoon run``.
+
+    The run is checked first (:func:`platoon.preflight.check_run`: leader CSV, protocol,
+    SUMO road, resource estimate; ``allow_large`` overrides the resource limits)."""
+    from platoon.preflight import check_run
+
     if isinstance(experiment, Experiment):
         exp, file = experiment, "<experiment>"
         if overrides:
@@ -265,6 +271,7 @@ def run_experiment(
     else:
         file = str(experiment)
         exp = load_experiment(experiment, overrides)
+    check_run(exp, file, allow_large=allow_large)
     return simulate(exp, Path(out_dir), file=file, quiet=quiet)
 
 

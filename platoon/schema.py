@@ -111,6 +111,8 @@ class Loader:
                     return self.convert(arg, value, field)
                 except InputError as exc:
                     errors.append(exc)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise self.error(field, f"expected a finite number, got {value!r}")
             raise self.error(field, f"expected {_type_name(tp)}, got {value!r}")
         if origin is typing.Literal:
             allowed = typing.get_args(tp)
