@@ -18,7 +18,7 @@ figure              estimate                                    limit
 vehicle-steps       ``steps * size``                            1e9
 logged rows         ``ceil(steps / log_every) * size``          2e8 (about 6 GiB)
 memory              ``size * 4 KiB + 128 MiB``                  4 GiB
-report              ``size * 6 ms`` (analytic Gamma, plots)      60 s
+report              ``size * 6 ms`` (analytic Gamma, plots)      30 s
 ==================  ==========================================  ===================
 """
 
@@ -50,7 +50,7 @@ class Limits:
     vehicle_steps: float = 1e9
     logged_rows: float = 2e8
     memory_bytes: float = 4 * 2**30
-    report_s: float = 60.0
+    report_s: float = 30.0
 
 
 LIMITS = Limits()
