@@ -199,7 +199,15 @@ def check_road(exp: Experiment, file: str) -> None:
     from platoon.sumo import _read_road
     from platoon.sumo_setup import sumo_setup
 
-    setup = sumo_setup(exp, file)
+    try:
+        setup = sumo_setup(exp, file)
+    except InputError as exc:
+        if exc.field == "sumo.depart_pos_m" and exp.sumo.depart_pos_m is None:
+            # the departure position is the scenario's: what the user chose is the size
+            message = str(exc).split("sumo.depart_pos_m: ", 1)[-1]
+            raise InputError(f"{exp.platoon.size} vehicles do not fit: {message}", file=file,
+                             field="platoon.size") from None
+        raise
     if not setup.sumocfg.is_file():
         raise InputError(f"no such SUMO configuration: {setup.sumocfg}", file=file,
                          field="sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario")

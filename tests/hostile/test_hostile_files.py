@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from hostile_helpers import TINY, assert_refused, run_cli, snapshot, write
 
 LATIN1 = 'name = "caf\xe9"\n'.encode("latin-1")
