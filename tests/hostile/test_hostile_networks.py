@@ -100,3 +100,21 @@ class TestNumericAttributes:
         code, err = self._run(tmp_path, capsys, user_net, 'length="4000.00"',
                               'length="-4000.00"')
         assert_refused(code, err, "highway.net.xml", "length", "-4000")
+
+
+def test_sumo_text_goes_below_the_one_line(tmp_path, capsys):
+    """SUMO's own words (here about an unknown option) are an indented block under the
+    tool's line, never in place of it."""
+    exp = write(tmp_path / "e.toml", SUMO_TINY + '[sumo]\nextra_args = ["--no-such-option"]\n')
+    code, _, err = run_cli(["run", exp, "--out", tmp_path / "o"], capsys)
+    line = assert_refused(code, err, "SUMO refused to start")
+    assert "no-such-option" not in line and "no-such-option" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_message_block_layout():
+    from platoon.cli import message_block
+
+    assert message_block("p: ", "one") == "p: one"
+    assert message_block("p: ", "one\nSUMO said:\n\nError: x\n") == \
+        "p: one\n    SUMO said:\n    Error: x"
