@@ -69,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output directory (default runs/paper-<case>)")
     p.add_argument("--duration", type=float, help="override the simulated horizon [s]")
     common(p)
+    large(p)
 
     p = sub.add_parser("sweep", help="a resumable grid of runs (local processes or Dask)")
     p.add_argument("sweep", type=Path, help="sweep TOML file")
@@ -216,7 +217,8 @@ def _cmd_paper(args) -> int:
     from platoon.paper import run_case
 
     out = _out_dir(args.out, f"paper-{args.case}", args.overwrite)
-    result = run_case(args.case, out, duration_s=args.duration, quiet=args.quiet)
+    result = run_case(args.case, out, duration_s=args.duration, quiet=args.quiet,
+                      allow_large=args.allow_large)
     if not args.quiet:
         print(result.summary())
     return 0

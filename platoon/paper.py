@@ -166,17 +166,23 @@ def case_metrics(traj: pd.DataFrame) -> dict:
 
 
 def run_case(case: str, out: Path, *, duration_s: float | None = None,
-             quiet: bool = True) -> CaseResult:
-    """Run the three variants of ``case`` into ``out`` and draw the figure."""
+             quiet: bool = True, allow_large: bool = False) -> CaseResult:
+    """Run the three variants of ``case`` into ``out`` and draw the figure (every variant's
+    resource estimate is checked first; ``allow_large`` overrides the limits)."""
+    from platoon.preflight import check_resources
+
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    trajs = {}
-    for variant in VARIANTS[case]:
+    exps = {}
+    for variant in VARIANTS[case]:  # every variant checked (schema, cost) before any runs
         d = copy.deepcopy(experiment_dict(case, variant))
         if duration_s is not None:
             d["duration_s"] = float(duration_s)
-        exp = experiment_from_dict(d, file=f"<paper {case}>")
+        exps[variant] = exp = experiment_from_dict(d, file=f"<paper {case}>")
+        check_resources(exp, f"<paper {case}> (--duration)", allow_large=allow_large)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    trajs = {}
+    for variant, exp in exps.items():
         res = simulate(exp, out / "runs" / variant, file=f"<paper {case}>", quiet=quiet)
         traj = res.trajectories
         trajs[variant] = traj

@@ -68,3 +68,11 @@ def test_shipped_examples_are_within_the_limits():  # CLEAN: nothing shipped is 
 
     for path in sorted((SCENARIOS / "experiments").glob("*.toml")):
         preflight.check_resources(load_experiment(path), str(path))
+
+
+@pytest.mark.parametrize("duration", ["1e12", "nan", "inf", "-1"])
+def test_paper_duration(tmp_path, capsys, duration):
+    code, _, err = run_cli(["paper", "saturated", f"--duration={duration}", "--out",
+                            tmp_path / "p"], capsys)
+    assert_refused(code, err, "<paper saturated>", "duration_s: ")
+    assert not (tmp_path / "p").exists()
