@@ -148,7 +148,7 @@ def _cmd_run(args) -> int:
     import dataclasses
 
     from platoon.config import load_experiment
-    from platoon.preflight import check_run
+    from platoon.preflight import blame_user, check_run
     from platoon.runner import simulate
 
     over = {"plant": args.plant} if args.plant else None
@@ -158,9 +158,11 @@ def _cmd_run(args) -> int:
     target, swap = replacing(out, args.overwrite)
     try:
         res = simulate(exp, target, file=str(args.experiment), quiet=args.quiet)
-    except BaseException:
+    except BaseException as exc:
         if swap:
             shutil.rmtree(target, ignore_errors=True)
+        if isinstance(exc, InputError):
+            raise blame_user(exc, exp, str(args.experiment)) from None
         raise
     if swap:
         swap_in(target, out)

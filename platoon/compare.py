@@ -28,7 +28,7 @@ def compare(
     import shutil
 
     from platoon.cli import _out_dir, replacing, swap_in
-    from platoon.preflight import check_run
+    from platoon.preflight import blame_user, check_run
 
     bad = [p for p in protocols if p not in PROTOCOL_NAMES]
     if bad or not protocols:
@@ -48,7 +48,11 @@ def compare(
     try:
         run_dirs = []
         for p, variant in zip(protocols, variants, strict=True):
-            res = simulate(variant, target / "runs" / p, file=str(experiment), quiet=quiet)
+            try:
+                res = simulate(variant, target / "runs" / p, file=str(experiment),
+                               quiet=quiet)
+            except InputError as exc:
+                raise blame_user(exc, variant, str(experiment)) from None
             run_dirs.append(res.path)
             if not quiet:
                 print(f"{p}: {res.status}")

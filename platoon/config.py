@@ -462,12 +462,6 @@ def validate(exp: Experiment, file: str) -> None:
         _positive(file, "leader.step_to_mps", lead.step_to_mps, allow_zero=True)
     if lead.frequency_end_hz is not None:
         _positive(file, "leader.frequency_end_hz", lead.frequency_end_hz)
-    if lead.profile in ("step", "sinusoid", "chirp", "braking") \
-            and lead.start_s >= exp.duration_s:
-        raise InputError(
-            f"{lead.start_s!r} is not allowed: the {lead.profile} starts at or after the end "
-            f"of the run (duration_s = {exp.duration_s!r}); use start_s < duration_s",
-            file=file, field="leader.start_s")
     ctl = exp.controller
     for label in ("L1", "L2"):
         op: OperatorSpec = getattr(ctl, label)

@@ -251,3 +251,28 @@ def with_partial_outputs(setup):
     changes = {name: partial_name(Path(getattr(setup, name)))
                for name in ("fcd_output", "emission_output") if getattr(setup, name) is not None}
     return dataclasses.replace(setup, **changes) if changes else setup
+
+
+#: SUMO plant fields -> the experiment field a user changes to fix them.
+_PLANT_FIELDS = {"initial_positions_m": "initial", "depart_pos_m": "sumo.depart_pos_m",
+                 "route": "sumo.route", "edges": "sumo.edges", "lane": "sumo.lane"}
+
+
+def blame_user(exc: InputError, exp: Experiment, file: str) -> InputError:
+    """Re-address a refusal raised while SUMO starts (against a scenario file or sumocfg) to
+    the user's experiment file and the field that chose it; SUMO's file stays named in the
+    message, and SUMO's own text stays below the first line."""
+    if exp.plant != "sumo" or exc.file is None or exc.file == file:
+        return exc
+    text = str(exc)
+    prefix = f"{exc.file}: " + (f"{exc.field}: " if exc.field is not None else "")
+    text = text[len(prefix):] if text.startswith(prefix) else text
+    first, _, rest = text.partition("\n")
+    if exc.field in _PLANT_FIELDS:
+        field = _PLANT_FIELDS[exc.field]
+    elif "SUMO refused to start" in first and exp.sumo.extra_args:
+        field = "sumo.extra_args"
+    else:
+        field = "sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario"
+    message = f"{first} (SUMO file {exc.file})" + (f"\n{rest}" if rest else "")
+    return InputError(message, file=file, field=field)

@@ -633,35 +633,6 @@ def _child_runs(path: Path) -> list[Path]:
     return []
 
 
-def _readable_results(sweep_dir: Path) -> None:
-    """A sweep's ``results.parquet`` that cannot be read is rebuilt from the run records
-    (it is derived data: every finished run keeps its ``result.json``); without the sweep's
-    plan it is refused with one message."""
-    import pyarrow.parquet as pq
-
-    results = sweep_dir / "results.parquet"
-    try:
-        pq.read_metadata(results)
-        return
-    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError...  # noqa: BLE001
-        reason = " ".join(str(exc).split())
-    if not (sweep_dir / "plan.json").is_file():
-        raise InputError(f"is not a readable Parquet file ({reason}) and there is no plan.json "
-                         "to rebuild it from; rerun the sweep", file=str(results))
-    from platoon.sweep import write_results
-
-    try:
-        frame = write_results(sweep_dir)
-    except (OSError, ValueError, KeyError) as exc:
-        raise InputError(f"is not a readable Parquet file ({reason}) and could not be rebuilt "
-                         f"from the run records ({exc}); rerun the sweep with the same "
-                         "command", file=str(results)) from None
-    import sys
-
-    print(f"platoon: warning: {results} was unreadable ({reason}); rebuilt from "
-          f"{len(frame)} run records", file=sys.stderr)
-
-
 def build_reports(paths: Sequence[str | Path]) -> list[Path]:
     """(Re)build reports for ``platoon report DIR...``.
 
@@ -683,7 +654,6 @@ def build_reports(paths: Sequence[str | Path]) -> list[Path]:
                 raise InputError(
                     "sweep reports are not available in this version", file=str(path)
                 ) from None
-            _readable_results(path)
             written.append(Path(write_sweep_report(path)))
         elif _is_run(path):
             written.append(write_run_report(path))

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from platoon import rundir as rd
+from platoon.errors import InputError
 
 REPORT = "report.html"
 #: (column, axis label, log y) of the plotted figures; those present are drawn.
@@ -100,6 +101,35 @@ def _figure(ok: pd.DataFrame, x: str, groups: list[str]) -> str | None:
     return data
 
 
+def _readable_results(sweep_dir: Path) -> None:
+    """A sweep's ``results.parquet`` that cannot be read is rebuilt from the run records
+    (it is derived data: every finished run keeps its ``result.json``); without the sweep's
+    plan it is refused with one message."""
+    import pyarrow.parquet as pq
+
+    results = sweep_dir / "results.parquet"
+    try:
+        pq.read_metadata(results)
+        return
+    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError...  # noqa: BLE001
+        reason = " ".join(str(exc).split())
+    if not (sweep_dir / "plan.json").is_file():
+        raise InputError(f"is not a readable Parquet file ({reason}) and there is no plan.json "
+                         "to rebuild it from; rerun the sweep", file=str(results))
+    from platoon.sweep import write_results
+
+    try:
+        frame = write_results(sweep_dir)
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(f"is not a readable Parquet file ({reason}) and could not be rebuilt "
+                         f"from the run records ({exc}); rerun the sweep with the same "
+                         "command", file=str(results)) from None
+    import sys
+
+    print(f"platoon: warning: {results} was unreadable ({reason}); rebuilt from "
+          f"{len(frame)} run records", file=sys.stderr)
+
+
 def write_sweep_report(sweep_dir: str | Path) -> Path:
     """Build ``DIR/report.html`` for a sweep directory holding ``results.parquet``.
 
@@ -113,6 +143,7 @@ def write_sweep_report(sweep_dir: str | Path) -> Path:
         The report file (written atomically).
     """
     sweep_dir = Path(sweep_dir)
+    _readable_results(sweep_dir)
     frame = pd.read_parquet(sweep_dir / "results.parquet")
     fields = _fields(sweep_dir, frame)
     ok = frame[frame["status"] == "ok"]

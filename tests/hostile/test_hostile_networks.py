@@ -107,7 +107,7 @@ def test_sumo_text_goes_below_the_one_line(tmp_path, capsys):
     tool's line, never in place of it."""
     exp = write(tmp_path / "e.toml", SUMO_TINY + '[sumo]\nextra_args = ["--no-such-option"]\n')
     code, _, err = run_cli(["run", exp, "--out", tmp_path / "o"], capsys)
-    line = assert_refused(code, err, "SUMO refused to start")
+    line = assert_refused(code, err, str(exp), "sumo.extra_args: ", "SUMO refused to start")
     assert "no-such-option" not in line and "no-such-option" in err
     assert not (tmp_path / "o").exists()
 

@@ -168,7 +168,8 @@ def test_longer_than_the_road_and_beacon_interval_refused(tmp_path, capsys):
     f.write_text(toml(d))
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "beyond the end of the route" in err and "sumo.depart_pos_m" not in err, err
+    # issue 14: named against the user's file and the field the user set
+    assert "beyond the end of the route" in err and "long.toml: sumo.depart_pos_m" in err, err
     assert not (tmp_path / "o").exists()  # a refused run leaves nothing behind
     d["platoon"]["size"] = 900
     d["sumo"]["depart_pos_m"] = 2000.0  # the leader fits, the other 899 do not
