@@ -109,6 +109,15 @@ def check_writable(out: Path, field: str | None = None) -> None:
 
     The nearest existing ancestor of ``out`` (``out`` itself when it exists) must be a
     directory this user may write into.
+
+    Parameters
+    ----------
+    out : the output directory.
+    field : the option that named it (``--out``), for the message.
+
+    Raises
+    ------
+    InputError
     """
     probe = out.absolute()
     while not probe.exists():
@@ -130,6 +139,16 @@ def replacing(out: Path, overwrite: bool) -> tuple[Path, bool]:
 
     So ``--overwrite`` replaces the directory's whole contents — no stale report.html of the
     old run beside the new data — and the old run survives a refused or failed new one.
+
+    Parameters
+    ----------
+    out : the output directory the user asked for.
+    overwrite : ``--overwrite`` was given.
+
+    Returns
+    -------
+    (Path, bool)
+        Where to write, and whether :func:`swap_in` must put it in place afterwards.
     """
     if overwrite and out.is_dir() and any(out.iterdir()):
         return out.with_name(f".{out.name}.new-{uuid.uuid4().hex[:8]}"), True
@@ -137,7 +156,13 @@ def replacing(out: Path, overwrite: bool) -> tuple[Path, bool]:
 
 
 def swap_in(new: Path, out: Path) -> None:
-    """Put the finished ``new`` directory in the place of ``out`` (old contents deleted)."""
+    """Put the finished ``new`` directory in the place of ``out`` (old contents deleted).
+
+    Parameters
+    ----------
+    new : the finished directory (a sibling of ``out``, see :func:`replacing`).
+    out : the directory it replaces.
+    """
     old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
     os.replace(out, old)
     os.replace(new, out)
@@ -292,7 +317,17 @@ def _terminate_as_interrupt():
 
 def message_block(head: str, text: str) -> str:
     """One line for the tool's own message; any further text (SUMO's own output) follows as
-    an indented block below it, never in place of that line."""
+    an indented block below it, never in place of that line.
+
+    Parameters
+    ----------
+    head : the prefix of the first line (``"platoon: error: "``).
+    text : the message; its first line is the tool's, the rest SUMO's.
+
+    Returns
+    -------
+    str
+    """
     first, *rest = text.strip().splitlines() or [""]
     lines = [head + first]
     lines += ["    " + line for line in rest if line.strip()]

@@ -331,6 +331,16 @@ def check_name(name: object, file: str | None, field_name: str) -> None:
 
     Allowed: letters (unicode included), digits and ``. _ + - =``, starting with a letter or
     digit, at most :data:`NAME_MAX_CHARS` characters — so no ``/``, no ``..``, no empty name.
+
+    Parameters
+    ----------
+    name : the value given.
+    file : the file named in the message.
+    field_name : the field named in the message (``name``).
+
+    Raises
+    ------
+    InputError
     """
     import re
 

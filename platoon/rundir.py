@@ -95,15 +95,26 @@ def write_toml(path: Path, data: dict) -> None:
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Strict JSON (RFC 8259): a non-finite number (a diverged run's metrics) is written as
-    ``null``, never as ``NaN`` or ``Infinity``."""
+    """Write ``data`` atomically as strict JSON (RFC 8259): a non-finite number (a diverged
+    run's metrics) is written as ``null``, never as ``NaN`` or ``Infinity``."""
     text = json.dumps(strict_json(data), indent=2, sort_keys=True, default=_jsonable,
                       allow_nan=False)
     atomic_write_text(path, text + "\n")
 
 
-def strict_json(obj):
-    """``obj`` with every non-finite float (numpy ones included) replaced by ``None``."""
+def strict_json(obj: object) -> object:
+    """``obj`` with every non-finite float (numpy ones included) replaced by ``None``.
+
+    Parameters
+    ----------
+    obj : nested dicts, lists, tuples, numpy arrays and scalars.
+
+    Returns
+    -------
+    object
+        The same structure with plain Python values, ready for ``json.dumps(...,
+        allow_nan=False)``.
+    """
     if isinstance(obj, dict):
         return {k: strict_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -118,13 +129,28 @@ def strict_json(obj):
 
 
 def partial_name(path: Path) -> Path:
-    """The hidden temporary name SUMO writes ``path`` under until the run ends cleanly."""
+    """The hidden temporary name SUMO writes ``path`` under until the run ends cleanly.
+
+    Parameters
+    ----------
+    path : the output's final name, e.g. ``run/fcd.xml``.
+
+    Returns
+    -------
+    Path
+        ``run/.fcd.xml.partial``.
+    """
     path = Path(path)
     return path.with_name(f".{path.name}{PARTIAL_SUFFIX}")
 
 
 def publish_partials(run_dir: Path) -> None:
-    """Rename every finished SUMO output (``.NAME.partial``) to its final name ``NAME``."""
+    """Rename every finished SUMO output (``.NAME.partial``) to its final name ``NAME``.
+
+    Parameters
+    ----------
+    run_dir : the run directory; called once SUMO has closed (its files are complete).
+    """
     for tmp in Path(run_dir).glob(f".*{PARTIAL_SUFFIX}"):
         final = tmp.with_name(tmp.name[1:-len(PARTIAL_SUFFIX)])
         os.chmod(tmp, file_mode())
@@ -132,7 +158,12 @@ def publish_partials(run_dir: Path) -> None:
 
 
 def drop_partials(run_dir: Path) -> None:
-    """Delete the temporary outputs of a run that did not end cleanly."""
+    """Delete the temporary outputs of a run that did not end cleanly.
+
+    Parameters
+    ----------
+    run_dir : the run directory (it may not exist).
+    """
     for tmp in Path(run_dir).glob(f".*{PARTIAL_SUFFIX}"):
         tmp.unlink(missing_ok=True)
 
