@@ -147,3 +147,17 @@ def test_out_with_spaces_and_unicode(tmp_path, capsys):  # CLEAN before
     out = tmp_path / "my runs" / "kör ning"
     assert run_cli(["run", exp, "--out", out, "--quiet"], capsys)[0] == 0
     assert (out / "metrics.json").is_file()
+
+
+def test_sweep_file_modes_follow_the_umask(tmp_path, capsys):
+    sweep = write(tmp_path / "s.toml", SWEEP)
+    old = os.umask(0o027)
+    try:
+        code, _, err = run_cli(["sweep", sweep, "--out", tmp_path / "o", "--quiet"], capsys)
+    finally:
+        os.umask(old)
+    assert code == 0, err
+    modes = {str(p.relative_to(tmp_path / "o")): stat.S_IMODE(p.stat().st_mode)
+             for p in (tmp_path / "o").rglob("*") if p.is_file() and p.name != ".lock"}
+    assert {"plan.json", "results.parquet"} <= set(modes)
+    assert set(modes.values()) == {0o640}, modes
