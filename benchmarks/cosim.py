@@ -319,10 +319,10 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
         zero = np.zeros(n)
         plant.start()
         for _ in range(warm):
-            plant.advance(lambda t, x, v: zero)
+            plant.advance(lambda t, x, v, a: zero)
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
-            plant.advance(lambda t, x, v: zero)
+            plant.advance(lambda t, x, v, a: zero)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     elif case == "ideal_policy":
         # plant + the compositional law evaluated at every RK4 stage, no logging
@@ -337,7 +337,7 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
         lo = -np.asarray(exp.platoon.decel_max_mps2)
         hi = np.asarray(exp.platoon.accel_max_mps2)
 
-        def policy(t, x, v):
+        def policy(t, x, v, a=None):
             u = np.clip(proto.accel(t, x, v), lo, hi)
             u[0] = prof.accel(t)
             return u

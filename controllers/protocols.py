@@ -42,6 +42,7 @@ __all__ = [
     "CompositionalN",
     "Conventional",
     "IdealLink",
+    "LagCompensated",
     "Link",
     "NaiveSerial",
     "SecondOrderProtocol",
@@ -195,6 +196,8 @@ class SecondOrderProtocol(ABC):
     """
 
     signals: tuple[str, ...] = ()
+    #: Order of the vehicle model the law is designed for (2: double integrators).
+    order: int = 2
 
     def __init__(
         self,
@@ -519,6 +522,71 @@ class CompositionalN:
         """Forget the history of every operator."""
         for op in self.operators:
             op.reset()
+
+
+@final
+class LagCompensated:
+    """Third-order compositional consensus for vehicles with first-order actuator lag.
+
+    A vehicle with lag ``tau_i a_i' = u_i - a_i`` is a triple integrator in the state
+    ``(x_i, v_i, a_i)`` with input ``u``: ``x_i^(3) = (u_i - a_i) / tau_i``.  The paper's n-th
+    order construction (eq. (statespace), n = 3, :class:`CompositionalN`) gives the jerk
+
+    ``j = -L3(xi_3, t) - d/dt L2(xi_2, t) - d^2/dt^2 L1(x, t)``,  ``xi_2 = v + L1(x, t)``,
+    ``xi_3 = xi_2' + L2(xi_2, t)``,
+
+    which closes ``(d/dt + L3) o (d/dt + L2) o (d/dt + L1)(x) = 0``, and the command that
+    realises it is ``u = a + tau j``.  Neighbours' accelerations enter through ``xi_k'`` (the
+    link's ``"acceleration"`` signal, e.g. from V2V).
+
+    Parameters
+    ----------
+    L1, L2, L3
+        First-order operators (inner ones relative and undelayed; see :class:`CompositionalN`).
+    lag_s
+        ``tau`` per vehicle, shape ``(N,)`` or scalar (> 0 for every controlled vehicle).
+    offsets
+        Formation offsets ``d_ref``.
+    """
+
+    order = 3
+
+    def __init__(
+        self,
+        L1: Operator,  # noqa: N803 - the paper's names
+        L2: Operator,  # noqa: N803
+        L3: Operator,  # noqa: N803
+        lag_s: ArrayLike,
+        offsets: ArrayLike | None = None,
+    ) -> None:
+        self.law = CompositionalN((L1, L2, L3), offsets=offsets)
+        self.operators = self.law.operators
+        self.n = self.law.n
+        tau = np.broadcast_to(np.asarray(lag_s, dtype=np.float64), (self.n,)).copy()
+        if not np.isfinite(tau).all() or (tau < 0).any():
+            raise ControllerError(f"lag_s: must be finite and >= 0, got {tau.tolist()}")
+        self.lag_s = tau
+        self.signals = self.law.signals
+
+    def accel(
+        self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None,
+        a: ArrayLike | None = None,
+    ) -> FloatArray:
+        """The command ``u = a + tau j`` (shape ``(N,)``) given positions, speeds and the
+        accelerations ``a`` the actuators are realising."""
+        if a is None:
+            raise ControllerError("LagCompensated.accel needs the accelerations a")
+        a = _signal(a, self.n, "a")
+        return a + self.lag_s * self.law.accel(t, [x, v, a], link)
+
+    def record(self, t: float, x: ArrayLike, v: ArrayLike, a: ArrayLike | None = None) -> None:
+        """Push ``xi_k(t)`` to the delayed operators' histories."""
+        if any(op.delayed for op in self.operators):
+            self.law.record(t, [x, v, np.zeros(self.n) if a is None else a])
+
+    def reset(self) -> None:
+        """Forget the history of every operator."""
+        self.law.reset()
 
 
 # --------------------------------------------------------------------------------------------

@@ -3,103 +3,244 @@
 A protocol from :mod:`controllers` asks its *link* for neighbour values edge by edge:
 ``link.neighbours(signal, values, graph)`` returns, for every edge ``rows[e] <- cols[e]`` of
 ``graph``, what receiver ``rows[e]`` knows of sender ``cols[e]``'s ``signal`` (``position``,
-``speed`` or the intermediate ``L1x`` that the compositional and naive laws pass on).
+``speed``, ``acceleration``, ``command``, or an intermediate value a law passes on, such as the
+compositional ``L1x``).
 
-:class:`V2VLink` models beacons: every ``beacon_interval_s`` each sender's current values are
-sent on every edge; a packet is lost with probability ``loss`` (independently per edge) and
-otherwise arrives ``delay_s`` later; receivers hold the newest packet received.  The relative
-position and speed of the immediate predecessor are measured on board by radar (current and
-exact, plus sensor noise) when ``radar`` is on.  All of this is explicit state updated once per
-step (:meth:`V2VLink.begin_step`), so the protocols remain pure functions of what they receive.
+Beacons (:class:`V2VLink`)
+--------------------------
+Every ``beacon_interval_s`` each vehicle broadcasts **one packet**: its send time ``t_b`` and
+its own (measured) state, position ``x_b``, speed ``v_b``, acceleration ``a_b``, its last
+command ``u_b``, and the intermediate values its law computed in that step.  The packet is lost
+with probability ``loss`` by **one draw per packet** (sender, beacon time), shared by every
+receiver and every signal that reads it, so all protocols are compared on the same channel;
+otherwise it arrives ``delay_s`` later.  Receivers hold the newest packet received from each
+sender and compensate its age ``tau = t - t_b`` by constant-acceleration prediction:
+
+    x_hat = x_b + v_b tau + a_b tau^2 / 2,      v_hat = v_b + a_b tau,      a_hat = a_b,
+
+so a platoon in steady motion reads its neighbours exactly, however old the last packet is.
+Intermediate values (``L1x``, ``xi2^(0)``, ...) are relative quantities and are held as sent.
+
+Radar
+-----
+With ``radar = true`` the vehicle directly ahead is measured on board, current and exact (plus
+sensor noise): the gap and the relative speed, nothing else.  The predecessor's position and
+speed the laws read on that edge are what those two numbers imply, ``x_i + gap_i +
+length_{i-1}`` and ``v_i + dv_i``; its acceleration and intermediate values still come by V2V.
+
+All of this is explicit state updated once per step (:meth:`V2VLink.begin_step`), so the
+protocols remain pure functions of what they receive.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Signals the packet's state carries and the receiver predicts to the current time.
+STATE_SIGNALS = ("position", "speed", "acceleration", "command")
+#: Signals a radar measures (through gap and relative speed to the vehicle directly ahead).
 RADAR_SIGNALS = ("position", "speed")
 
 
+@dataclass
+class _Packet:
+    """One beacon of every sender: send step and time, state, and the per-sender loss draw."""
+
+    step: int
+    time_s: float
+    arrival: int
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    u: np.ndarray
+    ok: np.ndarray  # (N,) bool: delivered (one draw per sender and beacon)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    delivered: bool = False
+
+
 class V2VLink:
-    """Beacon-based V2V with delay, beacon interval and per-edge loss.
+    """Beacon-based V2V with delay, beacon interval, one loss draw per packet and age
+    compensation; radar for the vehicle directly ahead.
 
     Parameters
     ----------
+    n : int
+        Number of vehicles.
     step_s : float
         Simulation step.
     delay_s, beacon_interval_s : float
-        Multiples of ``step_s`` (validated by the experiment loader).
+        Multiples of ``step_s`` (validated by the experiment loader); ``None`` beacons every
+        step.
     loss : float
-        Packet loss probability per edge and beacon, in [0, 1).
+        Packet loss probability per packet (sender, beacon), in [0, 1).
     radar : bool
         Predecessor relative position and speed measured on board instead of communicated.
     seed : int
         Seed of the loss process.
+    offsets : ndarray (N,), optional
+        Formation offsets ``d_ref`` the protocols subtract from positions: a predicted absolute
+        position ``x_hat_j`` is returned as ``x_hat_j - d_ref_j``.
     """
 
     def __init__(
         self,
+        n: int,
         step_s: float,
         delay_s: float = 0.0,
         beacon_interval_s: float | None = None,
         loss: float = 0.0,
         radar: bool = True,
         seed: int = 0,
+        offsets: np.ndarray | None = None,
     ) -> None:
+        self.n = int(n)
+        self.step_s = float(step_s)
         self.delay_steps = int(round(delay_s / step_s))
         self.beacon_steps = max(1, int(round((beacon_interval_s or step_s) / step_s)))
         self.loss = float(loss)
         self.radar = radar
         self.rng = np.random.default_rng(seed)
+        self.offsets = np.zeros(n) if offsets is None else np.asarray(offsets, float)
         self._step = -1
-        self._sending = False
-        self._held: dict[tuple[str, int], np.ndarray] = {}
-        self._queue: dict[tuple[str, int], deque] = {}
+        self._t = 0.0
+        self._first = False
+        self._in_flight: deque[_Packet] = deque()
+        self._current: _Packet | None = None
+        # newest packet received from each sender (held state, per sender)
+        self._held_t = np.zeros(n)
+        self._held: dict[str, np.ndarray] = {}
+        self._held_extra: dict[str, np.ndarray] = {}
         self._radar_edges: dict[int, np.ndarray] = {}
-        self.sent = 0
-        self.delivered = 0
+        self._v2v_edges: dict[tuple[str, int], np.ndarray] = {}
+        # per sender: packets due by now (sent at least delay_s ago), and of those delivered
+        self.sent = np.zeros(n, dtype=np.int64)
+        self.delivered = np.zeros(n, dtype=np.int64)
 
-    def begin_step(self, k: int) -> None:
-        """Mark the start of step ``k``: the next evaluation broadcasts and delivers."""
-        self._step = k
-        self._sending = True
+    # ---------------------------------------------------------------- per step
+    def begin_step(
+        self,
+        k: int,
+        t: float,
+        x: np.ndarray,
+        v: np.ndarray,
+        a: np.ndarray,
+        u: np.ndarray | None = None,
+    ) -> None:
+        """Start step ``k`` at time ``t`` with every sender's measured state: broadcast (on
+        beacon steps) and deliver the packets due by now.  The next policy evaluation is the
+        step's first: the intermediate values it computes are what this step's packet
+        carries (:meth:`end_evaluation` closes it)."""
+        self._step, self._t, self._first = k, float(t), True
+        u = np.zeros(self.n) if u is None else np.array(u, float)
+        if not self._held:  # before the first beacon every vehicle knows the initial state
+            self._held = {"position": np.array(x, float), "speed": np.array(v, float),
+                          "acceleration": np.array(a, float), "command": u.copy()}
+            self._held_t[:] = t
+        self._current = None
+        if k % self.beacon_steps == 0:
+            ok = (self.rng.random(self.n) >= self.loss) if self.loss > 0 else \
+                np.ones(self.n, dtype=bool)
+            packet = _Packet(k, float(t), k + self.delay_steps, np.array(x, float),
+                             np.array(v, float), np.array(a, float), u, ok)
+            self._current = packet
+            self._in_flight.append(packet)
+        while self._in_flight and self._in_flight[0].arrival <= k:
+            self._deliver(self._in_flight.popleft())
+
+    def _deliver(self, p: _Packet) -> None:
+        ok = p.ok
+        self._held_t[ok] = p.time_s
+        for name, values in (("position", p.x), ("speed", p.v), ("acceleration", p.a),
+                             ("command", p.u)):
+            self._held[name][ok] = values[ok]
+        for name, values in p.extra.items():
+            self._held_extra[name][ok] = values[ok]
+        p.delivered = True
+        self.sent += 1
+        self.delivered += ok
 
     def end_evaluation(self) -> None:
         """Called after the first policy evaluation of a step (later stages only read)."""
-        self._sending = False
+        self._first = False
 
+    def at(self, t: float) -> None:
+        """Set the time of the next reads (Runge-Kutta stages read between steps)."""
+        self._t = float(t)
+
+    # ---------------------------------------------------------------- reads
     def neighbours(self, signal: str, values: np.ndarray, graph) -> np.ndarray:
-        key = (signal, id(graph))
+        """What ``graph.rows[e]`` knows of ``graph.cols[e]``'s ``signal`` (edge-aligned).
+
+        ``values`` are the senders' true current values (the trial state at Runge-Kutta
+        stages); only radar edges and this step's own packet read them.
+        """
         cols = graph.cols
-        if key not in self._held:
-            self._held[key] = values[cols].astype(float)
-            self._queue[key] = deque()
-        held = self._held[key]
-        if self._sending:
-            queue = self._queue[key]
-            if self._step % self.beacon_steps == 0:
-                packet = values[cols].astype(float)
-                ok = self.rng.random(len(cols)) >= self.loss if self.loss > 0 else None
-                queue.append((self._step + self.delay_steps, packet, ok))
-                self.sent += len(cols)
-            while queue and queue[0][0] <= self._step:
-                _, packet, ok = queue.popleft()
-                if ok is None:
-                    held[:] = packet
-                    self.delivered += len(cols)
-                else:
-                    held[ok] = packet[ok]
-                    self.delivered += int(ok.sum())
-        out = held.copy()
-        if self.radar and signal in RADAR_SIGNALS:
-            pred = self._radar_edges.get(id(graph))
-            if pred is None:
-                pred = np.flatnonzero(cols == graph.rows - 1)
-                self._radar_edges[id(graph)] = pred
+        if signal in STATE_SIGNALS:
+            out = self._predicted(signal, cols)
+        else:
+            out = self._extra(signal, values)[cols]
+        radar = self.radar and signal in RADAR_SIGNALS
+        pred = self._radar_edges.get(id(graph)) if radar else None
+        if radar and pred is None:
+            pred = self._radar_edges[id(graph)] = np.flatnonzero(cols == graph.rows - 1)
+        key = (signal, id(graph))
+        if key not in self._v2v_edges:
+            self._v2v_edges[key] = np.delete(cols, pred) if radar else cols
+        if radar:
             out[pred] = values[cols[pred]]
         return out
+
+    def _predicted(self, signal: str, cols: np.ndarray) -> np.ndarray:
+        h = self._held
+        age = self._t - self._held_t[cols]
+        if signal == "position":
+            x = h["position"][cols] + age * (h["speed"][cols] + 0.5 * age * h["acceleration"][cols])
+            return x - self.offsets[cols]
+        if signal == "speed":
+            return h["speed"][cols] + age * h["acceleration"][cols]
+        return h[signal][cols].copy()
+
+    def _extra(self, signal: str, values: np.ndarray) -> np.ndarray:
+        """Held intermediate values; the step's first evaluation fills this step's packet."""
+        held = self._held_extra.get(signal)
+        if held is None:
+            held = self._held_extra[signal] = np.array(values, float)
+        p = self._current
+        if self._first and p is not None and signal not in p.extra:
+            p.extra[signal] = np.array(values, float)
+            if p.delivered:  # no delay: this step's own packet is already the newest
+                held[p.ok] = p.extra[signal][p.ok]
+        return held
+
+    # ---------------------------------------------------------------- statistics
+    def stats(self) -> dict:
+        """Packets sent and delivered, overall and per signal read over V2V (``metrics.json``
+        ``comms``): a packet of sender j counts once per edge that reads the signal from j;
+        radar edges are not V2V.  Packets still in flight at the end are not counted."""
+        def share(sent: int, delivered: int) -> float | None:
+            return None if sent == 0 else 1.0 - delivered / sent
+
+        signals: dict[str, dict] = {}
+        for (signal, _), cols in self._v2v_edges.items():
+            s = signals.setdefault(signal, {"sent": 0, "delivered": 0})
+            s["sent"] += int(self.sent[cols].sum())
+            s["delivered"] += int(self.delivered[cols].sum())
+        for s in signals.values():
+            s["loss_share"] = share(s["sent"], s["delivered"])
+        sent, delivered = int(self.sent.sum()), int(self.delivered.sum())
+        return {
+            "delay_s": self.delay_steps * self.step_s,
+            "beacon_interval_s": self.beacon_steps * self.step_s,
+            "loss": self.loss,
+            "radar": bool(self.radar),
+            "packets_sent": sent,
+            "packets_delivered": delivered,
+            "loss_share": share(sent, delivered),
+            "signals": dict(sorted(signals.items())),
+        }
 
 
 class Sensing:

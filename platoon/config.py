@@ -114,15 +114,28 @@ class OperatorSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Protocol, topology and the two operators."""
+    """Protocol, topology and the operators.
+
+    ``order = 3`` (compositional only) is the paper's n-th order construction for vehicles
+    with a first-order actuator lag ``tau a' = u - a`` (state position, speed, acceleration):
+    the closed loop ``(d/dt + L3)(d/dt + L2)(d/dt + L1) x = 0`` asks for a jerk ``j``, which
+    the command ``u = a + tau j`` realises; ``[controller.L3]`` is the outermost operator.
+    """
 
     protocol: Literal[PROTOCOL_NAMES] = "compositional"  # type: ignore[valid-type]
     topology: Literal[TOPOLOGIES] = "predecessor"  # type: ignore[valid-type]
+    order: int = 2
     lookahead: int = 2
     leader_weight: float = 1.0
     edges: tuple[tuple[float, ...], ...] | None = None
     L1: OperatorSpec = field(default_factory=OperatorSpec)
     L2: OperatorSpec = field(default_factory=OperatorSpec)
+    L3: OperatorSpec | None = None
+
+    @property
+    def operator_labels(self) -> tuple[str, ...]:
+        """``("L1", "L2")``, or ``("L1", "L2", "L3")`` for order 3."""
+        return ("L1", "L2", "L3")[: self.order]
 
 
 @dataclass(frozen=True)
@@ -154,9 +167,17 @@ class SensingSpec:
 
 @dataclass(frozen=True)
 class ActuationSpec:
-    """Actuation: commands are saturated to the vehicle limits, then pass a first-order lag."""
+    """Actuation: commands are saturated to the vehicle limits, then pass a first-order lag
+    ``tau a' = u - a`` (on both sampled plants the discrete
+    :class:`platoon.plant.DiscreteLag`).
 
-    lag_s: float = 0.0
+    ``lag_s`` is a number (every follower) or a list of N (entry 0 is the leader's and must
+    equal ``leader_lag_s``); the leader's lag is separate and explicit, ``leader_lag_s``
+    (default 0: the leader realises its profile's acceleration as written).
+    """
+
+    lag_s: Number = 0.0
+    leader_lag_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -352,7 +373,22 @@ def validate(exp: Experiment, file: str) -> None:
     _positive(file, "leader.frequency_hz", lead.frequency_hz)
     _positive(file, "leader.decel_mps2", lead.decel_mps2)
     ctl = exp.controller
-    for label in ("L1", "L2"):
+    if ctl.order not in (2, 3):
+        raise InputError(f"{ctl.order!r} is not allowed; 2 (double integrators) or 3 (with "
+                         "first-order actuator lag, compositional only)", file=file,
+                         field="controller.order")
+    if ctl.order == 3:
+        if ctl.protocol != "compositional":
+            raise InputError(f"order 3 is the compositional law's n-th order construction; "
+                             f"protocol {ctl.protocol!r} is second order (use order = 2)",
+                             file=file, field="controller.order")
+        if ctl.L3 is None:
+            raise InputError("order 3 needs the outermost operator [controller.L3] (e.g. "
+                             "kind = \"linear\")", file=file, field="controller.L3")
+    elif ctl.L3 is not None:
+        raise InputError("[controller.L3] is used only with controller.order = 3", file=file,
+                         field="controller.L3")
+    for label in ctl.operator_labels:
         op: OperatorSpec = getattr(ctl, label)
         f = f"controller.{label}"
         _positive(file, f"{f}.gain", op.gain)
@@ -407,7 +443,21 @@ def validate(exp: Experiment, file: str) -> None:
         _multiple_of_step(file, "comms.beacon_interval_s", com.beacon_interval_s, exp.step_s)
     _positive(file, "sensing.position_noise_m", exp.sensing.position_noise_m, allow_zero=True)
     _positive(file, "sensing.speed_noise_mps", exp.sensing.speed_noise_mps, allow_zero=True)
-    _positive(file, "actuation.lag_s", exp.actuation.lag_s, allow_zero=True)
+    act = exp.actuation
+    _positive(file, "actuation.leader_lag_s", act.leader_lag_s, allow_zero=True)
+    lag = per_vehicle(act.lag_s, n, "actuation.lag_s", file)
+    if np.any(lag < 0) or not np.all(np.isfinite(lag)):
+        raise InputError(f"{act.lag_s!r} is not allowed; every lag must be a finite number "
+                         ">= 0 s", file=file, field="actuation.lag_s")
+    if np.ndim(act.lag_s) == 1 and lag[0] != act.leader_lag_s:
+        raise InputError(f"entry 0 ({lag[0]!r}) is the leader's lag, which is "
+                         f"actuation.leader_lag_s = {act.leader_lag_s!r}; give the same value "
+                         "there or a single number for the followers", file=file,
+                         field="actuation.lag_s")
+    if ctl.order == 3 and np.any(lag[1:] <= 0):
+        raise InputError(f"{act.lag_s!r}: order 3 commands u = a + tau * jerk for a first-order "
+                         "actuator lag, so every follower needs a lag > 0 s", file=file,
+                         field="actuation.lag_s")
     if exp.output.log_every < 1:
         raise InputError(f"{exp.output.log_every!r} must be >= 1", file=file,
                          field="output.log_every")
@@ -446,7 +496,7 @@ def resolve(exp: Experiment, file: str) -> Experiment:
     )
     ctl = exp.controller
     ops = {}
-    for k, label in enumerate(("L1", "L2")):
+    for k, label in enumerate(ctl.operator_labels):
         op: OperatorSpec = getattr(ctl, label)
         if op.kind == "time-varying" and (op.omega is None or op.phi is None):
             seed = op.seed if op.seed is not None else exp.seed * 1000 + k
@@ -469,8 +519,12 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         beacon_interval_s=comms.beacon_interval_s or exp.step_s,
         seed=comms.seed if comms.seed is not None else exp.seed * 1000 + 100,
     )
+    act = exp.actuation
+    lag = per_vehicle(act.lag_s, n, "actuation.lag_s", file).copy()
+    lag[0] = act.leader_lag_s
+    actuation = dataclasses.replace(act, lag_s=tuple(float(v) for v in lag))
     return dataclasses.replace(exp, platoon=platoon, initial=initial, controller=controller,
-                               comms=comms)
+                               comms=comms, actuation=actuation)
 
 
 def to_dict(exp: Experiment) -> dict:

@@ -69,16 +69,19 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
     :class:`~platoon.errors.InputError` naming the file and the ``controller`` field.
     """
     c = exp.controller
+    specs = [getattr(c, label) for label in c.operator_labels]
     try:
         graph = build_graph(exp)
-        l1 = build_operator(c.L1, graph, exp, leader)
-        l2 = build_operator(c.L2, graph, exp, leader)
-        cls = ctl.PROTOCOLS[c.protocol]
-        protocol = cls(l1, l2, offsets=desired_offsets(exp))
+        ops = [build_operator(spec, graph, exp, leader) for spec in specs]
+        if c.order == 3:
+            protocol = ctl.LagCompensated(*ops, lag_s=np.asarray(exp.actuation.lag_s),
+                                          offsets=desired_offsets(exp))
+        else:
+            protocol = ctl.PROTOCOLS[c.protocol](*ops, offsets=desired_offsets(exp))
     except ctl.ControllerError as exc:
         raise InputError(str(exc), file=file, field="controller") from None
-    delayed = [f"{name} ({spec.kind})" for name, op, spec in (("L1", l1, c.L1), ("L2", l2, c.L2))
-               if op.delayed]
+    delayed = [f"{name} ({spec.kind})" for name, op, spec in
+               zip(c.operator_labels, ops, specs, strict=True) if op.delayed]
     if exp.comms.enabled and delayed:
         warnings.warn(
             f"{file}: controller.{', '.join(delayed)} models its own delay: it reads delayed "

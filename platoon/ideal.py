@@ -12,15 +12,18 @@ Two integrators, one interface (:class:`platoon.plant.Plant`):
     integrated exactly, ``x += v h + u h^2 / 2``: the same sampled loop SUMO realises with
     ballistic position updates, for ideal-vs-SUMO comparisons.
 
-An optional first-order actuator lag ``a' = (u - a) / tau`` is part of the state (``rk4``)
-or discretised exactly (``zoh``).  No speed floor: the ideal plant is the mathematics.
+An optional first-order actuator lag ``a' = (u - a) / tau`` per vehicle is part of the state
+(``rk4``), or, with ``zoh``, the discrete lag :class:`platoon.plant.DiscreteLag` that the SUMO
+plant uses too (the acceleration realised over a step is held, as SUMO's ballistic update
+holds it), so the two sampled plants agree to rounding with lag as without.  No speed floor:
+the ideal plant is the mathematics.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from platoon.plant import Event, Plant, Policy, Snapshot
+from platoon.plant import DiscreteLag, Event, Plant, Policy, Snapshot
 
 
 class IdealPlant(Plant):
@@ -34,8 +37,8 @@ class IdealPlant(Plant):
         Vehicle lengths, for the bumper-to-bumper gaps.
     step_s : float
     integrator : ``"rk4"`` or ``"zoh"``
-    lag_s : float
-        Actuator time constant tau (0 = none).
+    lag_s : float or ndarray (N,)
+        Actuator time constants tau per vehicle (0 = none).
     ids : tuple of str, optional
         Member names used in events (default ``platoon.<i>``).
     leader_state : callable, optional
@@ -52,7 +55,7 @@ class IdealPlant(Plant):
         lengths_m: np.ndarray,
         step_s: float,
         integrator: str = "rk4",
-        lag_s: float = 0.0,
+        lag_s: float | np.ndarray = 0.0,
         leader_state=None,
         ids: tuple[str, ...] | None = None,
     ) -> None:
@@ -60,7 +63,9 @@ class IdealPlant(Plant):
         self.n = len(position_m)
         self.step_s = float(step_s)
         self.integrator = integrator
-        self.lag_s = float(lag_s)
+        self.lag_s = np.broadcast_to(np.asarray(lag_s, float), (self.n,)).copy()
+        self._lag = DiscreteLag(self.lag_s, self.step_s)
+        self._lagged = self.lag_s > 0
         self._x = np.array(position_m, float)
         self._v = np.array(speed_mps, float)
         self._a = np.zeros(self.n)
@@ -92,16 +97,18 @@ class IdealPlant(Plant):
         x, v, a = self._x, self._v, self._a
         v_old = v.copy()
         if self.integrator == "zoh":
-            u = _finite(policy(t, x, v))
-            if self.lag_s > 0:
-                x, v, a = _lagged_zoh(x, v, a, u, h, self.lag_s)
-            else:
-                x, v = x + v * h + 0.5 * u * h * h, v + u * h
-        elif self.lag_s > 0:
-            tau = self.lag_s
+            a = self._lag(_finite(policy(t, x, v, a)))
+            x, v = x + v * h + 0.5 * a * h * h, v + a * h
+        elif self._lagged.any():
+            tau = np.where(self._lagged, self.lag_s, 1.0)
+            lagged = self._lagged
+            first = []
 
             def f(tt, xx, vv, aa):
-                return vv, aa, (_finite(policy(tt, xx, vv)) - aa) / tau
+                u = _finite(policy(tt, xx, vv, aa))
+                if not first:
+                    first.append(u)
+                return vv, np.where(lagged, aa, u), np.where(lagged, (u - aa) / tau, 0.0)
 
             k1 = f(t, x, v, a)
             k2 = f(t + h / 2, x + h / 2 * k1[0], v + h / 2 * k1[1], a + h / 2 * k1[2])
@@ -110,16 +117,18 @@ class IdealPlant(Plant):
             x = x + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
             a = a + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            a = np.where(lagged, a, first[0])  # unlagged: the command at the step start
         else:
-            a1 = _finite(policy(t, x, v))
+            a1 = _finite(policy(t, x, v, a))
             x2, v2 = x + h / 2 * v, v + h / 2 * a1
-            a2 = _finite(policy(t + h / 2, x2, v2))
+            a2 = _finite(policy(t + h / 2, x2, v2, a1))
             x3, v3 = x + h / 2 * v2, v + h / 2 * a2
-            a3 = _finite(policy(t + h / 2, x3, v3))
+            a3 = _finite(policy(t + h / 2, x3, v3, a2))
             x4, v4 = x + h * v3, v + h * a3
-            a4 = _finite(policy(t + h, x4, v4))
+            a4 = _finite(policy(t + h, x4, v4, a3))
             x = x + h / 6 * (v + 2 * v2 + 2 * v3 + v4)
             v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            a = a1
         self._k += 1
         if self._leader_state is not None and self.integrator == "rk4":
             x[0], v[0] = self._leader_state(self._k * h)
@@ -143,13 +152,3 @@ def _finite(u: np.ndarray) -> np.ndarray:
     """The ideal plant has no car-following model to fall back on: NaN means zero."""
     u = np.asarray(u, float)
     return np.where(np.isfinite(u), u, 0.0)
-
-
-def _lagged_zoh(x, v, a, u, h, tau):
-    """Exact step of x' = v, v' = a, a' = (u - a)/tau with u held over [0, h]."""
-    e = np.exp(-h / tau)
-    d = a - u
-    a_new = u + d * e
-    v_new = v + u * h + d * tau * (1 - e)
-    x_new = x + v * h + 0.5 * u * h * h + d * tau * (h - tau * (1 - e))
-    return x_new, v_new, a_new

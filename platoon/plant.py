@@ -19,8 +19,51 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: ``policy(time_s, position_m, speed_mps) -> accel_mps2`` (shape (N,) each).
-Policy = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+#: ``policy(time_s, position_m, speed_mps, accel_mps2) -> command_mps2`` (shape (N,) each);
+#: ``accel_mps2`` is the acceleration the actuators are realising (the lag state).
+Policy = Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+class DiscreteLag:
+    """First-order actuator lag ``tau a' = u - a`` as both sampled plants realise it.
+
+    The acceleration realised over step k (held constant over it, as SUMO's ballistic update
+    does) is
+
+        a_k = alpha a_{k-1} + (1 - alpha) u_k,     alpha = exp(-h / tau),
+
+    the exact response of the continuous lag sampled at the step ends, applied from the step
+    that commands it; ``tau = 0`` gives ``a_k = u_k`` (no lag).  Vehicles have their own
+    ``tau`` (the leader's lag is separate: ``actuation.leader_lag_s``).  The ideal ``zoh``
+    plant and the SUMO plant share this class, which is why they agree to rounding with lag as
+    without; the ``rk4`` plant integrates the continuous lag instead.
+
+    Parameters
+    ----------
+    lag_s : ndarray (N,)
+        Time constants tau >= 0 [s].
+    step_s : float
+    """
+
+    def __init__(self, lag_s: np.ndarray, step_s: float) -> None:
+        tau = np.asarray(lag_s, float)
+        self.lag_s = tau
+        self.active = bool((tau > 0).any())
+        with np.errstate(divide="ignore"):
+            self.alpha = np.where(tau > 0, np.exp(-step_s / np.where(tau > 0, tau, 1.0)), 0.0)
+        self.a = np.zeros(tau.shape)
+
+    def reset(self, a: np.ndarray) -> None:
+        """Set the realised acceleration (e.g. the one measured at control start)."""
+        self.a = np.array(a, float)
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """The acceleration realised over this step for the command ``u``; advances the lag."""
+        if not self.active:
+            self.a = np.array(u, float)
+        else:
+            self.a = self.alpha * self.a + (1.0 - self.alpha) * u
+        return self.a
 
 
 @dataclass(frozen=True)

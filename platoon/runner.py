@@ -20,7 +20,7 @@ import pandas as pd
 from platoon import __version__
 from platoon import rundir as rd
 from platoon.comms import Sensing, V2VLink
-from platoon.config import Experiment, initial_state, load_experiment, to_dict
+from platoon.config import Experiment, desired_offsets, initial_state, load_experiment, to_dict
 from platoon.control import build_protocol
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
@@ -54,12 +54,12 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
     x0, v0 = initial_state(exp)
     if exp.plant == "ideal":
         leader_state = None
-        if exp.actuation.lag_s == 0:
+        if exp.actuation.leader_lag_s == 0:
             prof = leader_profile(exp)
             leader_state = lambda t: (x0[0] + prof.distance(t), prof.speed(t))  # noqa: E731
         return IdealPlant(
             x0, v0, np.asarray(exp.platoon.length_m), exp.step_s,
-            integrator=exp.ideal.integrator, lag_s=exp.actuation.lag_s,
+            integrator=exp.ideal.integrator, lag_s=np.asarray(exp.actuation.lag_s, float),
             leader_state=leader_state, ids=tuple(exp.platoon.ids),
         )
     from platoon.sumo import SumoPlant
@@ -69,18 +69,21 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
 
 
 def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
-    """The leader's acceleration command at time ``t`` given its current speed.
+    """The leader's acceleration command at time ``t``: its profile's, as written.
 
     A sampled plant (SUMO, ideal ``zoh``) holds the command over the step, so the leader is
-    commanded the acceleration that brings it exactly onto its profile speed at the end of
-    the step.  The ``rk4`` plant evaluates the profile's own derivative at every stage (and
-    resets the leader onto its profile at step ends)."""
+    commanded the profile's mean acceleration over the step, ``(v_L(t + h) - v_L(t)) / h``
+    (the profile's own acceleration wherever it is constant over the step): with no leader
+    lag its speed follows the profile at every step end.  It is not a speed tracker: the
+    leader's measured speed does not enter, so the disturbance is the one the file
+    describes.  The ``rk4`` plant evaluates the profile's own derivative at every stage (and,
+    without leader lag, resets the leader onto its profile at step ends)."""
     if exp.leader.profile == "traffic":
-        return lambda t, v0: np.nan
+        return lambda t: np.nan
     if exp.plant == "ideal" and exp.ideal.integrator == "rk4":
-        return lambda t, v0: leader.accel(t)
+        return leader.accel
     h = exp.step_s
-    return lambda t, v0: (leader.speed(step_start[0] + h) - v0) / h
+    return lambda t: (leader.speed(step_start[0] + h) - leader.speed(step_start[0])) / h
 
 
 def simulate(
@@ -112,7 +115,9 @@ def simulate(
     link = None
     if exp.comms.enabled:
         c = exp.comms
-        link = V2VLink(exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed)
+        link = V2VLink(n, exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed,
+                       offsets=desired_offsets(exp))
+    third = protocol.order == 3
     sensing = Sensing(n, exp.sensing.position_noise_m, exp.sensing.speed_noise_mps, exp.seed)
     every = exp.output.log_every
     started = time.perf_counter()
@@ -130,16 +135,21 @@ def simulate(
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
                                          extra=tuple(snap.extra))
             raw = np.zeros(n)
+            last_u = None
             first = [True]
             noisy = sensing.active
 
-            def policy(t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-                v_leader = v[0]
+            def policy(t: float, x: np.ndarray, v: np.ndarray, acc: np.ndarray) -> np.ndarray:
                 if noisy:
                     x = x + sensing.dx
                     v = v + sensing.dv
-                a = protocol.accel(t, x, v, link=link)
-                u0 = lead_cmd(t, v_leader)
+                if link is not None:
+                    link.at(t)
+                if third:
+                    a = protocol.accel(t, x, v, link=link, a=acc)
+                else:
+                    a = protocol.accel(t, x, v, link=link)
+                u0 = lead_cmd(t)
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
                     # flags it saturated when outside [lo, hi])
@@ -159,15 +169,19 @@ def simulate(
                     hook(k, snap)
                 t = snap.time_s
                 step_start[0] = t
+                x_meas, v_meas = snap.position_m, snap.speed_mps
                 if noisy:
                     sensing.begin_step()
-                    protocol.record(t, snap.position_m + sensing.dx, snap.speed_mps + sensing.dv)
+                    x_meas, v_meas = x_meas + sensing.dx, v_meas + sensing.dv
+                if third:
+                    protocol.record(t, x_meas, v_meas, snap.accel_mps2)
                 else:
-                    protocol.record(t, snap.position_m, snap.speed_mps)
+                    protocol.record(t, x_meas, v_meas)
                 if link is not None:
-                    link.begin_step(k)
+                    link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
                 new = plant.advance(policy)
+                last_u = raw
                 if k % every == 0:
                     logger.log(t, snap.position_m, snap.speed_mps,
                                new.accel_mps2 if new is not None else nan_row, raw,
@@ -195,6 +209,7 @@ def simulate(
         wall_time_s=wall,
         platoon_version=__version__,
         sumo_version=getattr(plant, "version", None) or None,
+        comms=link.stats() if link is not None else None,
     )
     metrics = {k: v for k, v in metrics.items() if v is not None}
     rd.write_json(out_dir / rd.METRICS, metrics)

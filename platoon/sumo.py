@@ -101,7 +101,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from platoon.errors import InputError, SimulationError
-from platoon.plant import Event, Plant, Policy, Snapshot
+from platoon.plant import DiscreteLag, Event, Plant, Policy, Snapshot
 
 if TYPE_CHECKING:
     from platoon.scenarios import Scenario
@@ -229,9 +229,10 @@ class SumoSetup:
         -1 disables teleporting of stuck vehicles.
     stop_on_collision : bool
         End control (status ``"collision"``) at the first collision involving a member.
-    lag_s : float
-        First-order actuator lag ``tau a' = u - a``, discretised exactly (zero-order hold):
-        ``a_{k+1} = e^{-dt/tau} a_k + (1 - e^{-dt/tau}) u_k``; 0 = no lag.
+    lag_s : float or ndarray (N,)
+        First-order actuator lag ``tau a' = u - a`` per member (the leader's first), as
+        :class:`platoon.plant.DiscreteLag` realises it (shared with the ideal ``zoh`` plant):
+        ``a_k = e^{-dt/tau} a_{k-1} + (1 - e^{-dt/tau}) u_k``, held over step k; 0 = no lag.
     leader_mode : {"commanded", "traffic"}
         ``traffic``: the leader is left to SUMO's car following (speed mode 31 and never
         commanded, whatever the policy returns for it).
@@ -268,7 +269,7 @@ class SumoSetup:
     check_junctions: bool = True
     time_to_teleport_s: float = -1
     stop_on_collision: bool = True
-    lag_s: float = 0.0
+    lag_s: float | np.ndarray = 0.0
     leader_mode: str = "commanded"
     vehicle_ids: tuple[str, ...] | None = None
     warmup_s: float = 0.0
@@ -312,9 +313,14 @@ class SumoSetup:
                                                  self.initial_positions_m, n))
         s(self, "initial_speeds_mps", _as_array("initial_speeds_mps", self.initial_speeds_mps,
                                                 n, nonneg=True))
+        lag = self.lag_s
+        if isinstance(lag, bool):
+            raise InputError(f"{lag!r} is not allowed (seconds >= 0)", field="lag_s")
+        s(self, "lag_s", _as_array("lag_s", np.broadcast_to(np.asarray(lag, float), (n,))
+                                   if np.ndim(lag) == 0 else lag, n, nonneg=True))
         for name, lo, strict in (("min_gap_m", 0.0, False), ("step_s", 0.0, True),
                                  ("collision_mingap_factor", 0.0, False),
-                                 ("lag_s", 0.0, False), ("warmup_s", 0.0, False)):
+                                 ("warmup_s", 0.0, False)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
                     or not math.isfinite(value) or value < lo or (strict and value == lo):
@@ -567,7 +573,6 @@ class SumoPlant(Plant):
         self._v = np.zeros(n)
         self._a = np.zeros(n)
         self._base = np.zeros(n)       # offset of start edge + departPos
-        self._lag_a = np.zeros(n)
         self._target = np.full(n, np.nan)
         self._commanded = np.ones(n, dtype=bool)
         self._released = np.zeros(n, dtype=bool)
@@ -589,7 +594,7 @@ class SumoPlant(Plant):
         self._fast_leaders = True
         self._commanded_all = bool(self._commanded.all())
         self._released_any = bool(self._released.any())
-        self._alpha = math.exp(-setup.step_s / setup.lag_s) if setup.lag_s > 0 else None
+        self._lag = DiscreteLag(setup.lag_s, setup.step_s)
         self._t = 0.0  # time of the last reading, s since control start (unrounded)
         self._lo = -setup.decel_max_mps2
         self._hi = setup.accel_max_mps2
@@ -985,7 +990,7 @@ class SumoPlant(Plant):
         if self.status != "ok":
             return None
         t = self._t
-        u = np.asarray(policy(t, self._x.copy(), self._v.copy()), dtype=float)
+        u = np.asarray(policy(t, self._x.copy(), self._v.copy(), self._a.copy()), dtype=float)
         if u.shape != (self.n,):
             raise ValueError(f"policy returned shape {u.shape}, expected ({self.n},)")
         u = np.maximum(u, self._lo)  # NaN stays NaN
@@ -995,9 +1000,10 @@ class SumoPlant(Plant):
         if partial:
             want = self._commanded & ~np.isnan(u)
             u[~want] = 0.0
-        if self._alpha is not None:  # first-order actuator lag, exact for a held command
-            lagged = self._alpha * self._lag_a + (1 - self._alpha) * u
-            self._lag_a = u = np.where(want, lagged, self._a) if partial else lagged
+        if self._lag.active:  # first-order actuator lag (the ideal zoh plant's model)
+            u = self._lag(u)
+            if partial:  # members left to SUMO keep their own acceleration in the lag state
+                self._lag.a = u = np.where(want, u, self._a)
         target = self._v + u * self.step_s
         np.maximum(target, 0.0, out=target)
         if partial:

@@ -28,7 +28,7 @@ def setup_for(name: str, n: int = 5, **kw) -> SumoSetup:
     return SumoSetup.for_scenario(load_scenario(SCENARIOS / name), n, step_s=DT, **kw)
 
 
-def zero(t, x, v):
+def zero(t, x, v, a=None):
     return np.zeros_like(x)
 
 
@@ -77,7 +77,7 @@ def test_every_scenario_runs_a_small_platoon(name):
 
 
 def proportional(target_mps: float, gain: float = 0.5):
-    def policy(t, x, v):
+    def policy(t, x, v, a=None):
         return gain * (target_mps - v)
     return policy
 
@@ -116,13 +116,13 @@ def test_merge_traffic_leader_meets_background_traffic():
 
 
 def test_commanded_acceleration_is_realised_exactly_in_speed_mode_0():
-    def policy(t, x, v):
+    def policy(t, x, v, a=None):
         return 2.0 * np.sin(0.5 * t + np.arange(5))
 
     setup = setup_for("highway", accel_max_mps2=2.6, decel_max_mps2=4.5)
     commands = []
 
-    def recording(t, x, v):
+    def recording(t, x, v, a=None):
         u = policy(t, x, v)
         commands.append(u)
         return u
@@ -136,7 +136,7 @@ def test_commanded_acceleration_is_realised_exactly_in_speed_mode_0():
 def test_commands_are_clipped_and_nonfinite_guarded():
     setup = setup_for("highway", n=3, accel_max_mps2=2.0, decel_max_mps2=3.0)
 
-    def policy(t, x, v):
+    def policy(t, x, v, a=None):
         return np.array([np.inf, -50.0, np.nan])
 
     plant, snaps = run(setup, policy, 10)
@@ -149,13 +149,13 @@ def test_commands_are_clipped_and_nonfinite_guarded():
 def test_lag_is_the_exact_first_order_response():
     tau = 0.5
     setup = setup_for("highway", n=2, lag_s=tau)
-    plant, snaps = run(setup, lambda t, x, v: np.full(2, 1.0), 20)
+    plant, snaps = run(setup, lambda t, x, v, a: np.full(2, 1.0), 20)
     a = np.array([s.accel_mps2[0] for s in snaps[1:]])
     k = np.arange(1, 21)
     np.testing.assert_allclose(a, 1 - np.exp(-k * DT / tau), atol=1e-9)
 
 
-def drive_into_leader(t, x, v):
+def drive_into_leader(t, x, v, a=None):
     u = np.zeros_like(x)
     u[1] = 2.5
     return u
@@ -275,7 +275,7 @@ def test_released_member_gets_sumos_safety_checks():
     # NaN for the leader in commanded mode: SUMO drives it with speed mode 31, so its
     # Krauss model respects the 33.33 m/s limit (x speedFactor) instead of speeding.
     setup = setup_for("highway", n=2, speed_mps=30.0)
-    plant, snaps = run(setup, lambda t, x, v: np.array([np.nan, 0.0]), 300)
+    plant, snaps = run(setup, lambda t, x, v, a: np.array([np.nan, 0.0]), 300)
     assert max(s.speed_mps[0] for s in snaps) < 33.33 * 1.3
 
 
