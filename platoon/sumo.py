@@ -808,7 +808,7 @@ class SumoPlant(Plant):
         snap = self._read(libsumo, first=True)
         if snap is None:
             raise SimulationError("a member vanished at insertion" + self._messages_suffix())
-        self._lag_a[:] = 0.0
+        self._lag.reset(np.zeros(self.n))  # as the ideal plant: no acceleration at start
         return snap
 
     def _messages_suffix(self, last_lines: int = 20) -> str:
