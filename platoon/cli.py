@@ -30,18 +30,27 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--overwrite", action="store_true",
                        help="replace an existing, non-empty output directory")
 
+    def overrides(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override an experiment field, e.g. controller.topology="
+                       "leader-predecessor or actuation.lag_s=0.5 (VALUE is a TOML value; "
+                       "repeatable)")
+
     p = sub.add_parser("run", help="run one experiment")
     p.add_argument("experiment", type=Path, help="experiment TOML file")
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>)")
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
+    overrides(p)
     common(p)
 
     p = sub.add_parser("compare", help="one experiment, several controllers, one report")
     p.add_argument("experiment", type=Path)
     p.add_argument("--controllers", default="compositional,conventional,naive",
-                   help="comma-separated protocols (default: all three)")
+                   help="comma-separated controllers: compositional, conventional, naive, "
+                   "compositional-3 (lag-aware, order 3) (default: the first three)")
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
+    overrides(p)
     common(p)
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
@@ -90,11 +99,33 @@ def _out_dir(path: Path | None, default: str, overwrite: bool) -> Path:
     return out
 
 
+def _overrides(args) -> dict | None:
+    """``--plant`` and every ``--set KEY=VALUE`` as one nested override table."""
+    from platoon.config import merge_tables
+    from platoon.schema import tomllib
+
+    over: dict = {"plant": args.plant} if args.plant else {}
+    for item in args.set:
+        key, sep, text = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts):
+            raise InputError(f"{item!r} is not KEY=VALUE (e.g. controller.topology="
+                             "leader-predecessor)", field="--set")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word: a string
+        for part in reversed(parts):
+            value = {part: value}
+        over = merge_tables(over, value)
+    return over or None
+
+
 def _cmd_run(args) -> int:
     from platoon.config import load_experiment
     from platoon.runner import simulate
 
-    over = {"plant": args.plant} if args.plant else None
+    over = _overrides(args)
     exp = load_experiment(args.experiment, over)
     out = _out_dir(args.out, exp.name, args.overwrite)
     res = simulate(exp, out, file=str(args.experiment), quiet=args.quiet)
@@ -118,7 +149,7 @@ def _summary(res) -> None:
 def _cmd_compare(args) -> int:
     from platoon.compare import compare
 
-    over = {"plant": args.plant} if args.plant else None
+    over = _overrides(args)
     protocols = [p.strip() for p in args.controllers.split(",") if p.strip()]
     report = compare(args.experiment, protocols, args.out, overrides=over,
                      overwrite=args.overwrite, quiet=args.quiet)

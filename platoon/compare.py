@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from platoon.config import PROTOCOL_NAMES, load_experiment
+from platoon.config import CONTROLLER_NAMES, load_experiment
 from platoon.errors import InputError
 from platoon.runner import simulate, with_protocol
 
@@ -22,11 +22,11 @@ def compare(
     ``out/report.html`` and ``out/metrics.csv``; return the report's path."""
     from platoon.cli import _out_dir
 
-    bad = [p for p in protocols if p not in PROTOCOL_NAMES]
+    bad = [p for p in protocols if p not in CONTROLLER_NAMES]
     if bad or not protocols:
         raise InputError(
             f"{','.join(bad) or '(empty)'!s} is not allowed; allowed: "
-            f"{', '.join(PROTOCOL_NAMES)} (comma-separated)",
+            f"{', '.join(CONTROLLER_NAMES)} (comma-separated)",
             field="--controllers",
         )
     if len(set(protocols)) != len(protocols):
@@ -35,7 +35,8 @@ def compare(
     out = _out_dir(out, f"{exp.name}-compare", overwrite)
     run_dirs = []
     for p in protocols:
-        res = simulate(with_protocol(exp, p), out / "runs" / p, file=str(experiment),
+        res = simulate(with_protocol(exp, p, str(experiment)), out / "runs" / p,
+                       file=str(experiment),
                        quiet=quiet)
         run_dirs.append(res.path)
         if not quiet:

@@ -34,6 +34,10 @@ from platoon.schema import Loader, read_toml, to_toml_dict
 Number = float | tuple[float, ...]
 
 PROTOCOL_NAMES = ("compositional", "conventional", "naive")
+#: What ``platoon compare --controllers`` accepts: the protocols (at the file's operators,
+#: order 2) and ``compositional-3``, the lag-aware third-order compositional law
+#: (``controller.order = 3``; ``[controller.L3]`` defaults to the file's L2).
+CONTROLLER_NAMES = (*PROTOCOL_NAMES, "compositional-3")
 TOPOLOGIES = ("predecessor", "bidirectional", "lookahead", "leader-predecessor", "custom")
 OPERATOR_KINDS = ("linear", "saturated", "time-varying", "delayed", "gps")
 LEADER_PROFILES = ("constant", "step", "sinusoid", "chirp", "braking", "csv", "traffic")

@@ -505,6 +505,28 @@ def empirical_gamma(
     return out[out["frequency_hz"] > 0].reset_index(drop=True)
 
 
+def unmodelled_dynamics(config: dict) -> list[str]:
+    """What a run's loop has that the analytic double-integrator model leaves out (the
+    analytic curve is withheld for such runs rather than drawn for another loop)."""
+    out = []
+    ctl = config.get("controller", {})
+    if int(ctl.get("order", 2)) != 2:
+        out.append(f"controller.order = {ctl.get('order')}")
+    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
+    if (lag > 0).any():
+        out.append("actuator lag")
+    com = config.get("comms", {})
+    step = float(config.get("step_s", 0.0) or 0.0)
+    if com.get("enabled"):
+        if float(com.get("delay_s", 0.0)) > 0:
+            out.append("V2V delay")
+        if float(com.get("beacon_interval_s") or step) > step + 1e-12:
+            out.append("V2V beacon hold")
+        if float(com.get("loss", 0.0)) > 0:
+            out.append("V2V packet loss")
+    return out
+
+
 def analytic_gamma_for_config(
     config: dict, omega: np.ndarray, signal: str = "spacing_error_m"
 ) -> np.ndarray | None:
@@ -519,6 +541,8 @@ def analytic_gamma_for_config(
     l1, l2 = ctl.get("L1", {}), ctl.get("L2", {})
     protocol = ctl.get("protocol")
     if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
+        return None
+    if unmodelled_dynamics(config):
         return None
     if l2.get("kind", "linear") != "linear":
         return None

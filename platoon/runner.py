@@ -20,7 +20,14 @@ import pandas as pd
 from platoon import __version__
 from platoon import rundir as rd
 from platoon.comms import Sensing, V2VLink
-from platoon.config import Experiment, desired_offsets, initial_state, load_experiment, to_dict
+from platoon.config import (
+    Experiment,
+    desired_offsets,
+    experiment_from_dict,
+    initial_state,
+    load_experiment,
+    to_dict,
+)
 from platoon.control import build_protocol
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
@@ -262,7 +269,13 @@ def run_experiment(
     return simulate(exp, Path(out_dir), file=file, quiet=quiet)
 
 
-def with_protocol(exp: Experiment, protocol: str) -> Experiment:
-    """The same experiment with another protocol (``platoon compare``)."""
-    ctl = dataclasses.replace(exp.controller, protocol=protocol)
-    return dataclasses.replace(exp, controller=ctl, name=f"{exp.name}-{protocol}")
+def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") -> Experiment:
+    """The same experiment under another controller of
+    :data:`platoon.config.CONTROLLER_NAMES` (``platoon compare``), validated again."""
+    c = exp.controller
+    if protocol == "compositional-3":
+        ctl = dataclasses.replace(c, protocol="compositional", order=3, L3=c.L3 or c.L2)
+    else:
+        ctl = dataclasses.replace(c, protocol=protocol, order=2, L3=None)
+    new = dataclasses.replace(exp, controller=ctl, name=f"{exp.name}-{protocol}")
+    return experiment_from_dict(to_dict(new), file=file)
