@@ -28,6 +28,23 @@ sensor noise): the gap and the relative speed, nothing else.  The predecessor's 
 speed the laws read on that edge are what those two numbers imply, ``x_i + gap_i +
 length_{i-1}`` and ``v_i + dv_i``; its acceleration and intermediate values still come by V2V.
 
+Cut-ins (:class:`CutIns`)
+-------------------------
+When a stranger (a vehicle not of the platoon) is directly ahead of member ``m`` (the SUMO
+plant's ``cut_in`` flag), the graph the laws act on changes for as long as it stays there
+(the paper's time-varying Laplacian):
+
+* ``m``'s edge to ``m-1`` is retargeted to the stranger, which the radar measures: ``m``
+  reads the position and speed implied by the radar gap and the stranger's speed, so it keeps
+  the spacing policy's gap *behind the stranger*; a stranger sends no V2V, so the
+  acceleration, command and intermediate values ``m`` reads on that edge are 0, as of a
+  leader in steady motion (the stranger is a virtual leader of the members behind it);
+* every other edge that crosses the stranger (a leader or look-ahead edge from behind it, a
+  backward edge from ahead of it) drops out: the receiver reads its own value, so the edge
+  contributes nothing.  Each member still reaches a root (the leader or the stranger), so
+  every operator keeps a directed spanning tree;
+* when the stranger leaves, the graph is restored.
+
 All of this is explicit state updated once per step (:meth:`V2VLink.begin_step`), so the
 protocols remain pure functions of what they receive.
 """
@@ -104,6 +121,8 @@ class V2VLink:
         self.radar = radar
         self.rng = np.random.default_rng(seed)
         self.offsets = np.zeros(n) if offsets is None else np.asarray(offsets, float)
+        #: Cut-ins this link applies (set by the runner on a plant with strangers).
+        self.cut_ins: CutIns | None = None
         self._step = -1
         self._t = 0.0
         self._first = False
@@ -191,6 +210,8 @@ class V2VLink:
             self._v2v_edges[key] = np.delete(cols, pred) if radar else cols
         if radar:
             out[pred] = values[cols[pred]]
+        if self.cut_ins is not None and self.cut_ins.active:
+            out = self.cut_ins.adjust(signal, values, graph, out)
         return out
 
     def _predicted(self, signal: str, cols: np.ndarray) -> np.ndarray:
@@ -241,6 +262,78 @@ class V2VLink:
             "loss_share": share(sent, delivered),
             "signals": dict(sorted(signals.items())),
         }
+
+
+class CutIns:
+    """Strangers directly ahead of members: the graph change they cause (module docstring).
+
+    Parameters
+    ----------
+    spacing_m : ndarray (N,)
+        Desired gaps, so that a retargeted edge reads ``x_m + gap_radar - spacing_m`` (in the
+        laws' coordinates ``x - d_ref``), the predecessor position that gap implies.
+    """
+
+    def __init__(self, spacing_m: np.ndarray) -> None:
+        self.spacing = np.asarray(spacing_m, float)
+        n = self.spacing.size
+        self.active = False
+        self.cut = np.zeros(n, dtype=bool)
+        self.gap = np.full(n, np.nan)
+        self.speed = np.full(n, np.nan)
+        self._edges: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def update(self, extra: dict[str, np.ndarray]) -> None:
+        """Read the plant's radar (``cut_in``, ``radar_gap_m``, ``radar_speed_mps``)."""
+        cut = extra.get("cut_in")
+        if cut is None or not cut.any():
+            if self.active:
+                self.active, self.cut = False, np.zeros_like(self.cut)
+                self._edges.clear()
+            return
+        if self.active is False or not np.array_equal(cut, self.cut):
+            self._edges.clear()
+        self.active, self.cut = True, np.array(cut, dtype=bool)
+        self.gap, self.speed = extra["radar_gap_m"], extra["radar_speed_mps"]
+
+    def _masks(self, graph) -> tuple[np.ndarray, np.ndarray]:
+        found = self._edges.get(id(graph))
+        if found is None:
+            rows, cols = graph.rows, graph.cols
+            where = np.flatnonzero(self.cut)
+            lo, hi = np.minimum(rows, cols), np.maximum(rows, cols)
+            crosses = np.searchsorted(where, hi, "right") > np.searchsorted(where, lo, "right")
+            retarget = (cols == rows - 1) & self.cut[rows]
+            found = self._edges[id(graph)] = (np.flatnonzero(retarget),
+                                              np.flatnonzero(crosses & ~retarget))
+        return found
+
+    def adjust(self, signal: str, values: np.ndarray, graph, out: np.ndarray) -> np.ndarray:
+        """``out`` (edge-aligned neighbour values) with the cut-in edges retargeted or
+        dropped."""
+        retarget, drop = self._masks(graph)
+        rows = graph.rows
+        out[drop] = values[rows[drop]]
+        r = rows[retarget]
+        if signal == "position":
+            out[retarget] = values[r] + self.gap[r] - self.spacing[r]
+        elif signal == "speed":
+            out[retarget] = self.speed[r]
+        else:
+            out[retarget] = 0.0
+        return out
+
+
+class CutInLink:
+    """Ideal sensing (no V2V model) with the graph change of cut-ins."""
+
+    def __init__(self, cut_ins: CutIns) -> None:
+        self.cut_ins = cut_ins
+
+    def neighbours(self, signal: str, values: np.ndarray, graph) -> np.ndarray:
+        """The senders' current values, edge-aligned, adjusted for cut-ins."""
+        out = np.asarray(values, float)[graph.cols]
+        return self.cut_ins.adjust(signal, values, graph, out)
 
 
 class Sensing:

@@ -42,6 +42,9 @@ COLUMNS = (
     "saturated",
 )
 EVENT_COLUMNS = ("time_s", "kind", "vehicle", "other", "detail")
+#: Plant-specific columns that are flags, not numbers (``cut_in``: a stranger is the
+#: member's radar predecessor).
+BOOL_EXTRAS = frozenset({"cut_in"})
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -122,11 +125,13 @@ class TrajectoryLogger:
         shape = (self.chunk, n)
         self._time = np.empty(self.chunk)
         self._x, self._v, self._a, self._u, self._gap = (np.empty(shape) for _ in range(5))
-        self._extra = [np.empty(shape) for _ in self.extra]
+        self._extra = [np.empty(shape, dtype=bool if c in BOOL_EXTRAS else float)
+                       for c in self.extra]
         self._vehicle = np.tile(np.arange(n, dtype=np.int32), self.chunk)
         self._k = 0
         # Non-nullable (NaN is a value, never a null): no definition levels to encode.
-        types = {"vehicle": pa.int32(), "saturated": pa.bool_()}
+        types = {"vehicle": pa.int32(), "saturated": pa.bool_(),
+                 **{c: pa.bool_() for c in BOOL_EXTRAS}}
         self.schema = pa.schema([pa.field(c, types.get(c, pa.float64()), nullable=False)
                                  for c in COLUMNS + self.extra])
         # Dictionary encoding only for the vehicle index: float columns are (nearly) unique,

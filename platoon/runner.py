@@ -19,7 +19,7 @@ import pandas as pd
 
 from platoon import __version__
 from platoon import rundir as rd
-from platoon.comms import Sensing, V2VLink
+from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
 from platoon.config import (
     Experiment,
     desired_offsets,
@@ -125,6 +125,10 @@ def simulate(
         link = V2VLink(n, exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed,
                        offsets=desired_offsets(exp))
     third = protocol.order == 3
+    cut_ins = CutIns(spacing) if exp.plant == "sumo" else None
+    cut_link = CutInLink(cut_ins) if cut_ins is not None else None
+    if link is not None:
+        link.cut_ins = cut_ins
     sensing = Sensing(n, exp.sensing.position_noise_m, exp.sensing.speed_noise_mps, exp.seed)
     every = exp.output.log_every
     started = time.perf_counter()
@@ -150,12 +154,15 @@ def simulate(
                 if noisy:
                     x = x + sensing.dx
                     v = v + sensing.dv
+                lk = link
                 if link is not None:
                     link.at(t)
+                elif cut_ins is not None and cut_ins.active:
+                    lk = cut_link
                 if third:
-                    a = protocol.accel(t, x, v, link=link, a=acc)
+                    a = protocol.accel(t, x, v, link=lk, a=acc)
                 else:
-                    a = protocol.accel(t, x, v, link=link)
+                    a = protocol.accel(t, x, v, link=lk)
                 u0 = lead_cmd(t)
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
@@ -177,6 +184,8 @@ def simulate(
                 t = snap.time_s
                 step_start[0] = t
                 x_meas, v_meas = snap.position_m, snap.speed_mps
+                if cut_ins is not None:
+                    cut_ins.update(snap.extra)
                 if noisy:
                     sensing.begin_step()
                     x_meas, v_meas = x_meas + sensing.dx, v_meas + sensing.dv

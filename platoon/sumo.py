@@ -583,6 +583,7 @@ class SumoPlant(Plant):
         self._emergency = np.zeros(n, dtype=bool)
         self._cut_in = [""] * n
         self._cut_in_any = False
+        self._no_cut = np.zeros(n, dtype=bool)
         self._collided: set[tuple[str, str]] = set()
         self._index = {v: i for i, v in enumerate(self.ids)}
         self._members = frozenset(self.ids)
@@ -934,33 +935,58 @@ class SumoPlant(Plant):
             # no vehicle but members on the path: each leader is the predecessor, no cut-in
             # (getLeader's gap + minGap equals this geometric gap to 1e-6 m)
             if self._cut_in_any:
-                self._cut_in = [""] * n
-                self._cut_in_any = False
-            return self._snapshot(libsumo, x, v, a, gap, gap.copy())
+                self._cut_outs(range(1, n))
+            return self._snapshot(libsumo, x, v, a, gap, gap.copy(), gap, v, self._no_cut)
         look = np.where(np.isfinite(gap[1:]), np.maximum(gap[1:], 0.0) + 50.0, 50.0).tolist()
         leads = [veh.getLeader(vid, d) for vid, d in zip(ids[1:], look, strict=True)]
         sg = np.full(self.n, np.nan)
+        radar_gap, radar_v = gap.copy(), np.empty(n)
+        radar_v[0], radar_v[1:] = np.nan, v[:-1]
+        cut = np.zeros(n, dtype=bool)
         for i, lead in enumerate(leads, start=1):
             who = lead[0] if lead else ""
             if who == ids[i - 1]:
-                sg[i] = lead[1] + s.min_gap_m
+                sg[i] = radar_gap[i] = lead[1] + s.min_gap_m
                 intruder = ""
             else:
                 intruder = who if who and who not in self._members else ""
+            if intruder:
+                # the radar sees the stranger directly ahead: its gap and speed
+                cut[i] = True
+                radar_gap[i] = lead[1] + s.min_gap_m
+                radar_v[i] = veh.getSpeed(intruder)
             if intruder != self._cut_in[i]:
+                if self._cut_in[i] and not first:
+                    self._cut_outs([i])
                 if intruder and not first:
                     self._event("cut-in", ids[i], intruder, detail=f"{intruder} is between "
-                                f"{ids[i]} and its predecessor {ids[i - 1]}")
+                                f"{ids[i]} and its predecessor {ids[i - 1]} "
+                                f"(radar gap {radar_gap[i]:.2f} m)")
                 self._cut_in[i] = intruder
         self._cut_in_any = any(self._cut_in)
-        return self._snapshot(libsumo, x, v, a, gap, sg)
+        return self._snapshot(libsumo, x, v, a, gap, sg, radar_gap, radar_v, cut)
+
+    def _cut_outs(self, members) -> None:
+        """``cut-out`` events for the members whose stranger ahead has left."""
+        for i in members:
+            if self._cut_in[i]:
+                self._event("cut-out", self.ids[i], self._cut_in[i],
+                            detail=f"{self._cut_in[i]} is no longer between {self.ids[i]} and "
+                            f"its predecessor {self.ids[i - 1]}")
+                self._cut_in[i] = ""
+        self._cut_in_any = any(self._cut_in)
 
     def _snapshot(self, libsumo: object, x: np.ndarray, v: np.ndarray, a: np.ndarray,
-                  gap: np.ndarray, sg: np.ndarray) -> Snapshot:
+                  gap: np.ndarray, sg: np.ndarray, radar_gap: np.ndarray,
+                  radar_v: np.ndarray, cut: np.ndarray) -> Snapshot:
         s = self.setup
         veh = libsumo.vehicle
         ids = self.ids
-        extra = {"leader_gap_sumo_m": sg}
+        if radar_v is v:
+            radar_v = np.empty(self.n)
+            radar_v[0], radar_v[1:] = np.nan, v[:-1]
+        extra = {"leader_gap_sumo_m": sg, "radar_gap_m": radar_gap,
+                 "radar_speed_mps": radar_v, "cut_in": cut}
         if s.log_emissions:
             extra["fuel_mg_per_s"] = np.array([veh.getFuelConsumption(vid) for vid in ids])
             extra["co2_mg_per_s"] = np.array([veh.getCO2Emission(vid) for vid in ids])
