@@ -90,3 +90,31 @@ def test_cut_in_columns_are_flags_and_gaps(tmp_path):
     assert table.cut_in.dtype == bool
     assert {"radar_gap_m", "radar_speed_mps"} <= set(table.columns)
     assert res.status == "ok"
+
+
+def test_human_drivers_cut_in_on_the_merge_example(tmp_path):
+    """merge-traffic.toml: drivers from the on-ramp merge into the platoon's gaps (none did
+    before); the member behind each follows it without collision, and the flag in the
+    trajectories covers exactly the time between its cut-in and cut-out events."""
+    from platoon.config import load_experiment
+    from platoon.scenarios import find_scenarios_dir
+
+    exp = load_experiment(find_scenarios_dir() / "experiments" / "merge-traffic.toml",
+                          {"output": {"report": False}})
+    res = simulate(exp, tmp_path / "run")
+    assert res.status == "ok"
+    ev = res.events
+    ins, outs = ev[ev.kind == "cut-in"], ev[ev.kind == "cut-out"]
+    assert len(ins) >= 1 and len(outs) == len(ins)
+    assert "collision" not in set(ev.kind)
+    traj = res.trajectories
+    ids = {f"platoon.{i}": i for i in range(exp.n)}
+    flagged = 0
+    for _, a in ins.iterrows():
+        b = outs[(outs.vehicle == a.vehicle) & (outs.other == a.other)
+                 & (outs.time_s > a.time_s)].iloc[0]
+        m = traj[traj.vehicle == ids[a.vehicle]].set_index("time_s").cut_in
+        window = (m.index >= a.time_s - 1e-9) & (m.index < b.time_s - 1e-9)
+        assert m[window].all(), (a.vehicle, a.time_s)
+        flagged += int(window.sum())
+    assert int(traj.cut_in.sum()) == flagged
