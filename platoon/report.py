@@ -140,7 +140,7 @@ def _metrics_of(run: Run) -> dict[str, Any]:
     except InputError:  # not the runner's layout, or no platoon size in the config
         metrics = run_metrics(run.trajectories, run.config, run.events)
     if run.metrics:
-        for key in ("status", "wall_time_s", "platoon_version", "sumo_version"):
+        for key in ("status", "wall_time_s", "platoon_version", "sumo_version", "comms"):
             if run.metrics.get(key) is not None:
                 metrics[key] = run.metrics[key]
     return metrics
@@ -202,8 +202,29 @@ def _max_peak(metrics: dict[str, Any]) -> float:
     return float(p.max()) if p.size else 0.0
 
 
+def cut_in_windows(events: pd.DataFrame, end_s: float) -> list[tuple[str, str, float, float]]:
+    """``(member, stranger, start_s, end_s)`` of every cut-in (a stranger directly ahead of a
+    member), from the ``cut-in`` / ``cut-out`` events; a cut-in still open at the end lasts
+    to ``end_s``."""
+    if events is None or not len(events):
+        return []
+    out = []
+    ins = events[events["kind"] == "cut-in"]
+    outs = events[events["kind"] == "cut-out"]
+    for _, a in ins.iterrows():
+        later = outs[(outs["vehicle"] == a["vehicle"]) & (outs["other"] == a["other"])
+                     & (outs["time_s"] >= a["time_s"])]
+        stop = float(later["time_s"].iloc[0]) if len(later) else float(end_s)
+        out.append((str(a["vehicle"]), str(a["other"]), float(a["time_s"]), stop))
+    return out
+
+
 def _plot_errors(view: _View, ax: Axes) -> None:
     wide = view.errors
+    end = float(wide.index.max()) if len(wide) else 0.0
+    for k, (_, _, t0, t1) in enumerate(cut_in_windows(view.run.events, end)):
+        ax.axvspan(t0, t1, color="tab:red", alpha=0.12, lw=0,
+                   label="stranger in a gap (cut-in)" if k == 0 else None)
     cmap = matplotlib.colormaps["viridis"]
     cols = [c for c in wide.columns if c >= 1]
     for k, v in enumerate(cols):
@@ -366,6 +387,8 @@ def write_run_report(run_dir: str | Path) -> Path:
         _img(_figure(_plot_errors, view)[0], "spacing error over time"),
         _img(_figure(_plot_peaks, [(run.label, metrics)])[0], "peak error vs vehicle index"),
         _img(_figure(_plot_heatmap, view)[0], "spacing error heat map"),
+        *_events_section(run),
+        *_comms_section(metrics),
         "<h2>Speeds</h2>",
         _img(_figure(_plot_speeds, view)[0], "speed profiles"),
         "<h2>Error transfer |Γ(jω)|</h2>",
@@ -380,6 +403,51 @@ def write_run_report(run_dir: str | Path) -> Path:
     path = run.path / REPORT
     _atomic_write(path, _page(f"platoon run: {run.label}", body).encode())
     return path
+
+
+#: Events listed in a run report (insertions are routine and left out), at most this many.
+MAX_EVENT_ROWS = 200
+
+
+def _events_section(run: Run) -> list[str]:
+    ev = run.events
+    if ev is None or not len(ev):
+        return []
+    shown = ev[ev["kind"] != "insertion"]
+    if not len(shown):
+        return []
+    out = ["<h2>Events</h2>"]
+    windows = cut_in_windows(ev, float(run.config.get("duration_s", 0.0)))
+    if windows:
+        members = sorted({w[0] for w in windows})
+        out.append(
+            f"<p>{len(windows)} cut-in(s) by vehicles outside the platoon (shaded in the "
+            f"spacing-error plot; members affected: {html.escape(', '.join(members))}). While "
+            "a stranger is directly ahead of a member, that member takes it as its radar "
+            "predecessor and keeps the spacing policy's gap behind it, and the laws' edges "
+            "across the stranger drop out (a time-varying graph); its spacing error to its "
+            "platoon predecessor therefore grows by the room the stranger takes. The "
+            "stranger's exit restores the graph.</p>")
+    more = len(shown) - MAX_EVENT_ROWS
+    out.append(_table(shown.head(MAX_EVENT_ROWS).reset_index(drop=True), "events"))
+    if more > 0:
+        out.append(f"<p>... and {more} more in events.csv.</p>")
+    return out
+
+
+def _comms_section(metrics: dict[str, Any]) -> list[str]:
+    com = metrics.get("comms")
+    if not com:
+        return []
+    rows = [{"signal": k, **v} for k, v in com.get("signals", {}).items()]
+    text = (f"V2V beacons every {com['beacon_interval_s']:g} s, delay {com['delay_s']:g} s, "
+            f"configured loss {com['loss']:g}; {com['packets_delivered']} of "
+            f"{com['packets_sent']} packets delivered (realised loss "
+            f"{_fmt(com['loss_share'])}); radar {'on' if com.get('radar') else 'off'}. "
+            "Per signal read over V2V (a packet counts once per edge that reads it):")
+    return ["<h2>V2V</h2>", f"<p>{html.escape(text)}</p>",
+            _table(pd.DataFrame(rows), "comms")] if rows else ["<h2>V2V</h2>",
+                                                              f"<p>{html.escape(text)}</p>"]
 
 
 def _summary(label: str, run: Run, metrics: dict[str, Any]) -> dict[str, Any]:
