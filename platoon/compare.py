@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from pathlib import Path
 
 from platoon.config import CONTROLLER_NAMES, load_experiment
@@ -24,8 +25,10 @@ def compare(
 
     bad = [p for p in protocols if p not in CONTROLLER_NAMES]
     if bad or not protocols:
+        close = difflib.get_close_matches(bad[0], CONTROLLER_NAMES, n=1) if bad else []
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise InputError(
-            f"{','.join(bad) or '(empty)'!s} is not allowed; allowed: "
+            f"{','.join(bad) or '(empty)'!s} is not allowed{hint}; allowed: "
             f"{', '.join(CONTROLLER_NAMES)} (comma-separated)",
             field="--controllers",
         )

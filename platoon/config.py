@@ -10,10 +10,12 @@ wrong type, out-of-range or inconsistent value with one :class:`~platoon.errors.
 Conventions
 -----------
 * Vehicle 0 is the leader, vehicle i follows i-1.  Positions are front bumpers along the route.
-* ``spacing_m[i]`` is the desired bumper-to-bumper gap of vehicle i to i-1 (constant spacing
-  policy); the controllers act on ``x - d_ref`` with ``d_ref_i = -sum_{k<=i} (spacing_k +
-  length_{k-1})``, so that ``(L_path (x - d_ref))_i = -e_i`` with the spacing error
-  ``e_i = gap_i - spacing_i``.
+* The desired bumper-to-bumper gap of vehicle i to i-1 is ``spacing_m[i]`` (``spacing_policy
+  = "constant"``) or ``standstill_m[i] + headway_s[i] * v_i`` (``"time-headway"``); the
+  spacing error is ``e_i = gap_i - desired gap_i``.  The controllers act on ``x - d_ref``
+  with ``d_ref_i = -sum_{k<=i} (g_k + length_{k-1})``, ``g`` the constant part of the gap
+  (``spacing_m``, or ``standstill_m``), so that with constant spacing
+  ``(L_path (x - d_ref))_i = -e_i``.
 * ``[controller.L1]`` is the inner operator (acting on positions) and ``[controller.L2]`` the
   outer one (acting on the velocity level): compositional ``u = -L2(v + L1 x) - d/dt L1 x``,
   naive serial ``u = -(L1 + L2) v - L2 L1 x`` and conventional ``u = -L2(v) - L1(x)``.
@@ -28,12 +30,21 @@ from typing import Literal
 
 import numpy as np
 
+from controllers.peers import ACCParams, PathCACCParams, PloegCACCParams
 from platoon.errors import InputError
 from platoon.schema import Loader, read_toml, to_toml_dict
 
 Number = float | tuple[float, ...]
 
-PROTOCOL_NAMES = ("compositional", "conventional", "naive")
+#: The paper's laws (built from the operators L1, L2).
+CONSENSUS_PROTOCOLS = ("compositional", "conventional", "naive")
+#: The peers platoons use today (``controllers.peers``), with their own parameter tables.
+PEER_PROTOCOLS = ("acc", "path-cacc", "ploeg-cacc")
+PROTOCOL_NAMES = (*CONSENSUS_PROTOCOLS, *PEER_PROTOCOLS)
+#: The spacing policy each protocol is designed for; another one is refused (``platoon
+#: compare`` gives each controller its own).
+PROTOCOL_POLICY = {"compositional": "constant", "conventional": "constant", "naive": "constant",
+                   "path-cacc": "constant", "acc": "time-headway", "ploeg-cacc": "time-headway"}
 #: What ``platoon compare --controllers`` accepts: the protocols (at the file's operators,
 #: order 2) and ``compositional-3``, the lag-aware third-order compositional law
 #: (``controller.order = 3``; ``[controller.L3]`` defaults to the file's L2).
@@ -51,8 +62,10 @@ class PlatoonSpec:
     length_m: Number = 5.0
     accel_max_mps2: Number = 2.5
     decel_max_mps2: Number = 6.0
-    spacing_policy: Literal["constant"] = "constant"
+    spacing_policy: Literal["constant", "time-headway"] = "constant"
     spacing_m: Number = 10.0
+    headway_s: Number = 1.0
+    standstill_m: Number = 2.0
     min_gap_m: float = 2.5
     ids: tuple[str, ...] | None = None
 
@@ -135,6 +148,11 @@ class ControllerSpec:
     L1: OperatorSpec = field(default_factory=OperatorSpec)
     L2: OperatorSpec = field(default_factory=OperatorSpec)
     L3: OperatorSpec | None = None
+    #: Parameters of the peer laws (``controllers.peers``; defaults: SUMO's CC model's),
+    #: written out for the protocol that runs.
+    acc: ACCParams | None = None
+    path_cacc: PathCACCParams | None = None
+    ploeg_cacc: PloegCACCParams | None = None
 
     @property
     def operator_labels(self) -> tuple[str, ...]:
@@ -348,6 +366,13 @@ def validate(exp: Experiment, file: str) -> None:
     spacing = per_vehicle(exp.platoon.spacing_m, n, "platoon.spacing_m", file)
     if np.any(spacing[1:] < 0):
         raise InputError("must be >= 0", file=file, field="platoon.spacing_m")
+    for name, strict in (("headway_s", True), ("standstill_m", False)):
+        arr = per_vehicle(getattr(exp.platoon, name), n, f"platoon.{name}", file)
+        if not np.all(np.isfinite(arr)) or np.any(arr[1:] <= 0 if strict else arr[1:] < 0):
+            raise InputError(f"{getattr(exp.platoon, name)!r} is not allowed; must be a finite "
+                             f"number {'>' if strict else '>='} 0 (the time-headway policy's "
+                             "gap is standstill_m + headway_s * speed)", file=file,
+                             field=f"platoon.{name}")
     _positive(file, "platoon.min_gap_m", exp.platoon.min_gap_m, allow_zero=True)
     if exp.platoon.ids is not None:
         if len(exp.platoon.ids) != n:
@@ -392,6 +417,27 @@ def validate(exp: Experiment, file: str) -> None:
     elif ctl.L3 is not None:
         raise InputError("[controller.L3] is used only with controller.order = 3", file=file,
                          field="controller.L3")
+    want = PROTOCOL_POLICY[ctl.protocol]
+    if exp.platoon.spacing_policy != want:
+        raise InputError(
+            f"protocol {ctl.protocol!r} is designed for spacing_policy = {want!r}, not "
+            f"{exp.platoon.spacing_policy!r}; set platoon.spacing_policy = {want!r} "
+            "(platoon compare gives each controller its own policy)", file=file,
+            field="platoon.spacing_policy")
+    for name in PEER_PROTOCOLS:
+        table = name.replace("-", "_")
+        params = getattr(ctl, table)
+        if params is not None:
+            for key, value in dataclasses.asdict(params).items():
+                zero_ok = key == "cruise_speed_mps"
+                if value < 0 or (value == 0 and not zero_ok):
+                    raise InputError(f"{value!r} is not allowed; must be a finite number "
+                                     f"{'>=' if zero_ok else '>'} 0", file=file,
+                                     field=f"controller.{table}.{key}")
+            if name == "path-cacc" and params.xi < 1:
+                raise InputError(f"{params.xi!r} is not allowed; PATH's damping ratio must be "
+                                 ">= 1 (sqrt(xi^2 - 1))", file=file,
+                                 field="controller.path_cacc.xi")
     for label in ctl.operator_labels:
         op: OperatorSpec = getattr(ctl, label)
         f = f"controller.{label}"
@@ -489,6 +535,8 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         accel_max_mps2=vec(p.accel_max_mps2, "platoon.accel_max_mps2"),
         decel_max_mps2=vec(p.decel_max_mps2, "platoon.decel_max_mps2"),
         spacing_m=vec(p.spacing_m, "platoon.spacing_m"),
+        headway_s=vec(p.headway_s, "platoon.headway_s"),
+        standstill_m=vec(p.standstill_m, "platoon.standstill_m"),
         ids=p.ids if p.ids is not None else tuple(f"platoon.{i}" for i in range(n)),
     )
     ini = exp.initial
@@ -516,6 +564,12 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         if op.kind == "gps" and op.seed is None:
             op = dataclasses.replace(op, seed=exp.seed * 1000 + 10 + k)
         ops[label] = op
+    if ctl.protocol in PEER_PROTOCOLS:
+        key = ctl.protocol.replace("-", "_")
+        if getattr(ctl, key) is None:
+            defaults = {"acc": ACCParams, "path_cacc": PathCACCParams,
+                        "ploeg_cacc": PloegCACCParams}[key]()
+            ops[key] = defaults
     controller = dataclasses.replace(ctl, **ops)
     comms = exp.comms
     comms = dataclasses.replace(
@@ -536,23 +590,36 @@ def to_dict(exp: Experiment) -> dict:
     return to_toml_dict(exp)
 
 
+def spacing_policy(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """``(g, h)`` of the spacing policy: the desired gap of vehicle i is ``g_i + h_i v_i``
+    (constant spacing: ``g = spacing_m``, ``h = 0``; time headway: ``g = standstill_m``,
+    ``h = headway_s``)."""
+    p = exp.platoon
+    if p.spacing_policy == "time-headway":
+        return np.asarray(p.standstill_m, float), np.asarray(p.headway_s, float)
+    return np.asarray(p.spacing_m, float), np.zeros(exp.n)
+
+
 def desired_offsets(exp: Experiment) -> np.ndarray:
-    """Formation offsets d_ref (leader at 0): ``d_i = d_{i-1} - length_{i-1} - spacing_i``."""
+    """Formation offsets d_ref (leader at 0): ``d_i = d_{i-1} - length_{i-1} - g_i`` with
+    ``g`` the constant part of the desired gap (:func:`spacing_policy`)."""
     lengths = np.asarray(exp.platoon.length_m, float)
-    spacing = np.asarray(exp.platoon.spacing_m, float)
+    gap0, _ = spacing_policy(exp)
     step = np.zeros(exp.n)
-    step[1:] = lengths[:-1] + spacing[1:]
+    step[1:] = lengths[:-1] + gap0[1:]
     return -np.cumsum(step)
 
 
 def initial_state(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
     """Initial front-bumper positions (route coordinates) and speeds of all members."""
     ini = exp.initial
+    v = np.asarray(ini.speeds_mps if ini.speeds_mps is not None else ini.speed_mps, float)
     if ini.positions_m is not None:
         x = np.asarray(ini.positions_m, float)
     else:
         err = np.asarray(ini.spacing_error_m, float).copy()
+        _, headway = spacing_policy(exp)
+        err[1:] += headway[1:] * v[1:]  # time headway: the gap at the initial speed
         err[0] = 0.0
         x = ini.leader_position_m + desired_offsets(exp) - np.cumsum(err)
-    v = np.asarray(ini.speeds_mps if ini.speeds_mps is not None else ini.speed_mps, float)
     return x, v

@@ -11,7 +11,14 @@ import warnings
 import numpy as np
 
 import controllers as ctl
-from platoon.config import Experiment, OperatorSpec, desired_offsets
+from controllers import peers
+from platoon.config import (
+    PEER_PROTOCOLS,
+    Experiment,
+    OperatorSpec,
+    desired_offsets,
+    spacing_policy,
+)
 from platoon.errors import InputError
 from platoon.leader import LeaderProfile
 
@@ -69,6 +76,8 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
     :class:`~platoon.errors.InputError` naming the file and the ``controller`` field.
     """
     c = exp.controller
+    if c.protocol in PEER_PROTOCOLS:
+        return build_peer(exp, file)
     specs = [getattr(c, label) for label in c.operator_labels]
     try:
         graph = build_graph(exp)
@@ -91,3 +100,20 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
             stacklevel=2,
         )
     return protocol
+
+
+def build_peer(exp: Experiment, file: str = "<experiment>"):
+    """One of :data:`controllers.peers.PEERS` with the experiment's spacing policy and its
+    parameter table (``[controller.acc]``, ``[controller.path_cacc]``,
+    ``[controller.ploeg_cacc]``)."""
+    c = exp.controller
+    offsets = desired_offsets(exp)
+    _, headway = spacing_policy(exp)
+    try:
+        if c.protocol == "acc":
+            return peers.ACC(exp.n, offsets, headway, c.acc)
+        if c.protocol == "path-cacc":
+            return peers.PathCACC(exp.n, offsets, c.path_cacc)
+        return peers.PloegCACC(exp.n, offsets, headway, exp.step_s, c.ploeg_cacc)
+    except ctl.ControllerError as exc:
+        raise InputError(str(exc), file=file, field="controller") from None

@@ -505,6 +505,58 @@ def empirical_gamma(
     return out[out["frequency_hz"] > 0].reset_index(drop=True)
 
 
+def peer_gamma(protocol: str, n: int, omega: np.ndarray, headway_s: float, lag_s: float = 0.0,
+               lambda_per_s: float = 0.1) -> np.ndarray:
+    r"""Known string transfer functions of the time-headway peers, at :math:`s = j\omega`.
+
+    ``acc`` (Rajamani's constant-time-gap ACC, eq. 6.18, on vehicles with a first-order lag
+    :math:`\tau`):
+
+    .. math::  \Gamma(s) = \frac{s + \lambda}{h\tau s^3 + h s^2 + (1 + \lambda h) s + \lambda}
+
+    (:math:`1/(hs + 1)` without lag; string stable iff :math:`h \ge 2\tau`).  ``ploeg-cacc``
+    (Ploeg et al. 2011, ideal feed-forward of the predecessor's command):
+    :math:`\Gamma(s) = 1/(hs + 1)` whatever the lag.  The same for every follower (the laws
+    read only the vehicle ahead), returned like :func:`analytic_gamma`: shape
+    ``(n - 1, len(omega))``, row 0 NaN.
+    """
+    s = 1j * np.asarray(omega, dtype=float)
+    h, tau, lam = float(headway_s), float(lag_s), float(lambda_per_s)
+    if protocol == "acc":
+        g = (s + lam) / (h * tau * s**3 + h * s**2 + (1 + lam * h) * s + lam)
+    elif protocol == "ploeg-cacc":
+        g = 1.0 / (h * s + 1.0)
+    else:
+        raise InputError(f"protocol {protocol!r} has no closed form here; allowed: acc, "
+                         "ploeg-cacc", field="protocol")
+    out = np.empty((n - 1, s.size), dtype=complex)
+    out[0] = np.nan
+    out[1:] = g
+    return out
+
+
+def _peer_gamma_for_config(config: dict, omega: np.ndarray) -> np.ndarray | None:
+    ctl = config.get("controller", {})
+    protocol = ctl.get("protocol")
+    p = config.get("platoon", {})
+    n = p.get("size")
+    if protocol not in PEER_CLOSED_FORMS or not isinstance(n, int) or n < 3:
+        return None
+    if [d for d in unmodelled_dynamics(config) if d != "actuator lag"]:
+        return None
+    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
+    head = np.atleast_1d(np.asarray(p.get("headway_s", 1.0), float))
+    if np.ptp(lag[1:] if lag.size > 1 else lag) > 0 or np.ptp(head[1:] if head.size > 1
+                                                               else head) > 0:
+        return None  # a heterogeneous string: no single closed form
+    lam = float(ctl.get("acc", {}).get("lambda_per_s", 0.1))
+    return peer_gamma(protocol, n, omega, float(head[-1]), float(lag[-1]), lam)
+
+
+#: Peers whose string transfer function has a closed form (:func:`peer_gamma`).
+PEER_CLOSED_FORMS = ("acc", "ploeg-cacc")
+
+
 def unmodelled_dynamics(config: dict) -> list[str]:
     """What a run's loop has that the analytic double-integrator model leaves out (the
     analytic curve is withheld for such runs rather than drawn for another loop)."""
@@ -540,6 +592,8 @@ def analytic_gamma_for_config(
     ctl = config.get("controller", {})
     l1, l2 = ctl.get("L1", {}), ctl.get("L2", {})
     protocol = ctl.get("protocol")
+    if protocol in PEER_CLOSED_FORMS:
+        return _peer_gamma_for_config(config, omega)
     if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
         return None
     if unmodelled_dynamics(config):

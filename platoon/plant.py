@@ -99,7 +99,8 @@ class Event:
 
     ``kind`` is one of ``collision``, ``teleport``, ``arrival``, ``removal`` (also of
     background vehicles cleared from the platoon's start), ``emergency-brake``,
-    ``speed-override``, ``cut-in`` (an outside vehicle between two members), ``member-lost``,
+    ``speed-override``, ``cut-in`` (an outside vehicle between two members; ``other`` names it)
+    and ``cut-out`` (it has left), ``member-lost``,
     ``insertion``.
     """
 

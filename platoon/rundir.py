@@ -98,25 +98,31 @@ class TrajectoryLogger:
 
     A step is copied into preallocated ``(chunk_steps, n)`` buffers; the derived columns are
     computed for a whole chunk at once when it is flushed as a Parquet row group:
-    ``spacing_error_m = gap_m - spacing_m`` (``nan`` for the leader) and ``saturated`` =
+    ``spacing_error_m = gap_m - spacing_m - headway_s * speed_mps`` (``nan`` for the
+    leader) and ``saturated`` =
     the command lies outside ``[accel_min_mps2, accel_max_mps2]``.
 
     Parameters
     ----------
     path : final file name (written as a hidden temporary file until :meth:`close`).
     n : number of vehicles.
-    spacing_m : desired spacing of each vehicle behind its predecessor, shape (n,).
+    spacing_m : constant part of the desired gap of each vehicle behind its predecessor,
+        shape (n,).
+    headway_s : time headway of the desired gap, shape (n,) (None: constant spacing).
     accel_min_mps2, accel_max_mps2 : the saturation limits of the commands, shape (n,).
     extra : names of plant-specific float columns (e.g. ``fuel_mg_per_s``).
     chunk_steps : steps buffered per Parquet row group.
     """
 
     def __init__(self, path: Path, n: int, spacing_m: np.ndarray, accel_min_mps2: np.ndarray,
-                 accel_max_mps2: np.ndarray, extra: Iterable[str] = (), chunk_steps: int = 0):
+                 accel_max_mps2: np.ndarray, extra: Iterable[str] = (), chunk_steps: int = 0,
+                 headway_s: np.ndarray | None = None):
         self.path = Path(path)
         self.n = n
         self.extra = tuple(extra)
         self._spacing = np.asarray(spacing_m, float)
+        self._headway = None if headway_s is None or not np.any(headway_s) else \
+            np.asarray(headway_s, float)
         self._lo = np.asarray(accel_min_mps2, float)
         self._hi = np.asarray(accel_max_mps2, float)
         # ~64k rows per row group: large enough for fast scans, small enough to stream.
@@ -169,6 +175,8 @@ class TrajectoryLogger:
             return
         u = self._u[:k]
         err = self._gap[:k] - self._spacing
+        if self._headway is not None:
+            err -= self._headway * self._v[:k]
         err[:, 0] = np.nan
         columns = (self._x[:k], self._v[:k], self._a[:k], u, self._gap[:k], err,
                    (u < self._lo) | (u > self._hi), *(b[:k] for b in self._extra))

@@ -17,15 +17,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from controllers.peers import CC_STANDSTILL_M, DEFAULT_HEADWAY_S
 from platoon import __version__
 from platoon import rundir as rd
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
 from platoon.config import (
+    PROTOCOL_POLICY,
     Experiment,
     desired_offsets,
     experiment_from_dict,
     initial_state,
     load_experiment,
+    spacing_policy,
     to_dict,
 )
 from platoon.control import build_protocol
@@ -116,7 +119,7 @@ def simulate(
     nan_row = np.full(n, np.nan)
     lo = -np.asarray(exp.platoon.decel_max_mps2, float)
     hi = np.asarray(exp.platoon.accel_max_mps2, float)
-    spacing = np.asarray(exp.platoon.spacing_m, float)
+    spacing, headway = spacing_policy(exp)
     step_start = [0.0]
     lead_cmd = _leader_command(exp, leader, step_start)
     link = None
@@ -124,7 +127,7 @@ def simulate(
         c = exp.comms
         link = V2VLink(n, exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed,
                        offsets=desired_offsets(exp))
-    third = protocol.order == 3
+    third = protocol.order == 3 or getattr(protocol, "uses_acceleration", False)
     cut_ins = CutIns(spacing) if exp.plant == "sumo" else None
     cut_link = CutInLink(cut_ins) if cut_ins is not None else None
     if link is not None:
@@ -144,7 +147,7 @@ def simulate(
                 raise
             rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
-                                         extra=tuple(snap.extra))
+                                         extra=tuple(snap.extra), headway_s=headway)
             raw = np.zeros(n)
             last_u = None
             first = [True]
@@ -286,5 +289,18 @@ def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") ->
         ctl = dataclasses.replace(c, protocol="compositional", order=3, L3=c.L3 or c.L2)
     else:
         ctl = dataclasses.replace(c, protocol=protocol, order=2, L3=None)
-    new = dataclasses.replace(exp, controller=ctl, name=f"{exp.name}-{protocol}")
+    name = ctl.protocol
+    platoon = exp.platoon
+    want = PROTOCOL_POLICY[name]
+    if platoon.spacing_policy != want:
+        # each controller with its own spacing policy: a time-headway peer gets its own
+        # default headway (SUMO's CC model's) and the CC model's 2 m standstill
+        if want == "time-headway":
+            platoon = dataclasses.replace(platoon, spacing_policy=want,
+                                          headway_s=DEFAULT_HEADWAY_S[name],
+                                          standstill_m=CC_STANDSTILL_M)
+        else:
+            platoon = dataclasses.replace(platoon, spacing_policy=want)
+    new = dataclasses.replace(exp, controller=ctl, platoon=platoon,
+                              name=f"{exp.name}-{protocol}")
     return experiment_from_dict(to_dict(new), file=file)

@@ -97,6 +97,9 @@ class Loader:
         origin = typing.get_origin(tp)
         if origin in (Union, types.UnionType):
             args = typing.get_args(tp)
+            real = [a for a in args if a is not type(None)]
+            if len(real) == 1 and dataclasses.is_dataclass(real[0]):
+                return self.convert(real[0], value, field)  # an optional table: its own errors
             errors = []
             for arg in args:
                 if arg is type(None):

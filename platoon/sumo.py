@@ -78,7 +78,9 @@ Events (``self.events``)
 (``getEmergencyStoppingVehiclesIDList`` or a realised deceleration beyond ``decel_max``),
 ``speed-override`` (SUMO's speed differs from the commanded one by more than
 :data:`SPEED_OVERRIDE_TOL_MPS`, e.g. speed mode 31 clipping), ``cut-in`` (``getLeader`` of a
-member is an outsider instead of its predecessor). Episodic kinds are reported when they
+member is an outsider instead of its predecessor; the snapshot's ``extra`` then carries
+``cut_in``, and ``radar_gap_m`` / ``radar_speed_mps`` are the gap to and speed of the
+outsider), ``cut-out`` (it has left). Episodic kinds are reported when they
 start, not every step. After control ended ``advance`` keeps returning ``None``.
 """
 

@@ -1,0 +1,318 @@
+"""The controllers platoons use today, beside the paper's laws: ACC, PATH CACC, Ploeg's CACC.
+
+Pure mathematics with the protocols' interface (:class:`controllers.SecondOrderProtocol`):
+``accel(t, x, v, link=None, a=None)`` returns the commanded accelerations of all N vehicles
+(the leader's entry is the plant's business), reading neighbours through the same *link*
+(radar, V2V with delay, beacons, loss and age compensation) as the paper's laws.  Positions
+enter as ``x - d_ref`` with ``d_ref`` built from the vehicle lengths and the constant part
+``g`` of the desired gap (``spacing_m`` or ``standstill_m``), so the predecessor edge reads
+``(x - d_ref)_{i-1} - (x - d_ref)_i = gap_i - g_i``.
+
+Each law is written as SUMO's ``CC`` car-following model (Plexe's cruise controller, shipped
+with eclipse-sumo; ``MSCFModel_CC``) implements it, with the same default parameters, so that
+a run of the Python law and a run of the CC model are two implementations of one controller:
+
+* the neighbours' accelerations are their *controller* accelerations (the commands they
+  computed in the previous step, the CC model's ``useControllerAcceleration`` default),
+  read through the link's ``"command"`` signal;
+* :class:`PloegCACC` is the CC model's discrete form of Ploeg's dynamic controller (its
+  state, the command, integrated by forward Euler over the control step); on the
+  continuous ``rk4`` plant it is a sampled controller, held over each step.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import final
+
+import numpy as np
+import numpy.typing as npt
+
+from controllers.errors import ControllerError
+from controllers.graphs import Graph, from_edges, predecessor_following
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = [
+    "ACC",
+    "DEFAULT_HEADWAY_S",
+    "PEERS",
+    "ACCParams",
+    "PathCACC",
+    "PathCACCParams",
+    "PeerProtocol",
+    "PloegCACC",
+    "PloegCACCParams",
+]
+
+#: The CC model's standstill distance of its ACC and Ploeg laws (hard-coded there) [m].
+CC_STANDSTILL_M = 2.0
+
+
+def _positive(name: str, value: float, zero: bool = False) -> float:
+    v = float(value)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not zero):
+        raise ControllerError(f"{name}: must be finite and {'>=' if zero else '>'} 0, got {v}")
+    return v
+
+
+class PeerProtocol(ABC):
+    """Common machinery of the peer laws: predecessor (and leader) edges, commands latched
+    once per step.
+
+    Parameters
+    ----------
+    n
+        Number of vehicles (0 = leader).
+    offsets
+        Formation offsets ``d_ref`` (shape ``(N,)``).
+    """
+
+    order = 2
+    #: The law reads its own acceleration (the runner passes ``a``).
+    uses_acceleration = True
+    #: Whether the law needs the leader's state (V2V) besides the predecessor's.
+    uses_leader = False
+    signals: tuple[str, ...] = ()
+
+    def __init__(self, n: int, offsets: npt.ArrayLike) -> None:
+        if n < 2:
+            raise ControllerError(f"{type(self).__name__}: needs at least 2 vehicles, got {n}")
+        self.n = int(n)
+        self.offsets = np.asarray(offsets, dtype=np.float64).copy()
+        if self.offsets.shape != (self.n,):
+            raise ControllerError(f"offsets: must have shape ({n},), got {self.offsets.shape}")
+        self.pred: Graph = predecessor_following(self.n)
+        self.lead: Graph = from_edges(self.n, [(i, 0, 1.0) for i in range(1, self.n)],
+                                      name="leader")
+        self.operators: tuple = ()
+        self._u = np.zeros(self.n)        # commands of the step being computed
+        self._u_prev = np.zeros(self.n)   # commands of the previous step (what V2V carries)
+        self._have_step = False
+
+    def record(self, t: float, x: npt.ArrayLike, v: npt.ArrayLike,
+               a: npt.ArrayLike | None = None) -> None:
+        """Start a control step at ``t``: the commands computed in the last one become the
+        'previous' commands the neighbours' packets carry."""
+        if self._have_step:
+            self._u_prev = self._u.copy()
+        self._have_step = False
+
+    def reset(self) -> None:
+        """Forget the commands (and any controller state)."""
+        self._u[:] = 0.0
+        self._u_prev[:] = 0.0
+        self._have_step = False
+
+    def _nbr(self, link, signal: str, values: FloatArray, graph: Graph) -> FloatArray:
+        """Per follower 1..N-1, what it knows of its neighbour on ``graph`` (one edge each)."""
+        if link is None:
+            return values[graph.cols]
+        return np.asarray(link.neighbours(signal, values, graph), dtype=np.float64)
+
+    def accel(self, t: float, x: npt.ArrayLike, v: npt.ArrayLike, link=None,
+              a: npt.ArrayLike | None = None) -> FloatArray:
+        """Commanded accelerations ``u`` (shape ``(N,)``; entry 0 is 0)."""
+        xt = np.asarray(x, dtype=np.float64) - self.offsets
+        v = np.asarray(v, dtype=np.float64)
+        a = np.zeros(self.n) if a is None else np.asarray(a, dtype=np.float64)
+        first = not self._have_step  # the first evaluation since record(): the step's own
+        u = np.zeros(self.n)
+        u[1:] = self._law(t, xt, v, a, link, first)
+        if first:
+            self._u = u.copy()
+            self._have_step = True
+        return u
+
+    @abstractmethod
+    def _law(self, t: float, xt: FloatArray, v: FloatArray, a: FloatArray, link,
+             first: bool) -> FloatArray:
+        """Commands of followers 1..N-1."""
+
+
+#: The CC model's default time headways (its ACC, Ploeg's CACC) [s].
+DEFAULT_HEADWAY_S = {"acc": 1.5, "ploeg-cacc": 0.5}
+
+
+@dataclass(frozen=True)
+class ACCParams:
+    """The CC model's ACC (``MSCFModel_CC::_acc`` and ``_cc``): lambda 0.1 1/s; cruise
+    control kp 1, +1.5 / -1.5 m/s^2 towards ``cruise_speed_mps`` (the headway and the 2 m
+    standstill are the platoon's time-headway policy)."""
+
+    lambda_per_s: float = 0.1
+    cruise_speed_mps: float = 36.0
+    cruise_kp: float = 1.0
+    cruise_accel_mps2: float = 1.5
+    cruise_decel_mps2: float = 1.5
+
+
+@final
+class ACC(PeerProtocol):
+    """Adaptive cruise control with a constant time headway, radar only (no V2V).
+
+    Rajamani, *Vehicle Dynamics and Control* (2nd ed., 2012), eq. (6.18), as in SUMO's CC
+    model: with the gap ``d_i`` to the vehicle ahead and its speed ``v_{i-1}`` (radar),
+
+    ``u_acc = -(1/h) (v_i - v_{i-1} + lambda (-d_i + h v_i + s_0))
+            = (1/h) (dv_i + lambda e_i)``,   ``e_i = d_i - s_0 - h v_i``,
+
+    combined with the cruise controller ``u_cc = clip(-k_p (v_i - v_set), -b_cc, a_cc)`` as
+    ``u = min(u_cc, u_acc)``.  Defaults are the CC model's: ``h = 1.5 s``, ``lambda = 0.1``,
+    ``s_0 = 2 m``, ``k_p = 1``, ``a_cc = b_cc = 1.5 m/s^2``.  Without actuator lag the error
+    obeys ``e_i' = -lambda e_i`` (string stable for every ``h > 0``); with a first-order lag
+    ``tau`` the vehicle-to-vehicle transfer is
+    ``Gamma(s) = (s + lambda) / (h tau s^3 + h s^2 + (1 + lambda h) s + lambda)``, string
+    stable for ``h >= 2 tau`` (Rajamani Sec. 6.7).
+    """
+
+    signals = ("position", "speed")
+
+    def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike,
+                 params: ACCParams | None = None) -> None:
+        super().__init__(n, offsets)
+        p = params or ACCParams()
+        self.params = p
+        h = headway_s
+        self.headway = np.broadcast_to(np.asarray(h, dtype=np.float64), (self.n,)).copy()
+        for name in ("lambda_per_s", "cruise_kp", "cruise_accel_mps2", "cruise_decel_mps2"):
+            _positive(name, getattr(p, name))
+        _positive("cruise_speed_mps", p.cruise_speed_mps, zero=True)
+        if not (np.isfinite(self.headway[1:]).all() and (self.headway[1:] > 0).all()):
+            raise ControllerError(f"headway_s: must be finite and > 0, got {h!r}")
+
+    def _law(self, t, xt, v, a, link, first):
+        p = self.params
+        h = self.headway[1:]
+        xp = self._nbr(link, "position", xt, self.pred)
+        vp = self._nbr(link, "speed", v, self.pred)
+        e = xp - xt[1:] - h * v[1:]
+        acc = (vp - v[1:] + p.lambda_per_s * e) / h
+        cc = np.clip(-p.cruise_kp * (v[1:] - p.cruise_speed_mps), -p.cruise_decel_mps2,
+                     p.cruise_accel_mps2)
+        return np.minimum(cc, acc)
+
+
+@dataclass(frozen=True)
+class PathCACCParams:
+    """The CC model's PATH CACC defaults: C1 0.5, xi 1, omega_n 0.2 rad/s (spacing: the
+    platoon's constant ``spacing_m``)."""
+
+    c1: float = 0.5
+    xi: float = 1.0
+    omega_n: float = 0.2
+
+
+@final
+class PathCACC(PeerProtocol):
+    """The California PATH CACC: constant spacing, the leader's and the predecessor's speed
+    and acceleration by V2V.
+
+    Rajamani, *Vehicle Dynamics and Control*, eq. (7.39) (Rajamani, Tan, Law & Zhang,
+    "Demonstration of integrated longitudinal and lateral control for the operation of
+    automated vehicles in platoons", IEEE TCST 8(4), 2000), as SUMO's CC model implements it:
+
+    ``u_i = a1 u_{i-1} + a2 u_0 + a3 (v_i - v_{i-1}) + a4 (v_i - v_0) + a5 eps_i``,
+    ``eps_i = -e_i`` (the constant-spacing error, negative when too far),
+
+    ``a1 = 1 - C1``, ``a2 = C1``, ``a3 = -(2 xi - C1 (xi + sqrt(xi^2 - 1))) omega_n``,
+    ``a4 = -(xi + sqrt(xi^2 - 1)) omega_n C1``, ``a5 = -omega_n^2``; defaults ``C1 = 0.5``,
+    ``xi = 1``, ``omega_n = 0.2 rad/s``.  ``u_{i-1}``, ``u_0`` are the neighbours' controller
+    accelerations (last commands) from V2V; the gap and ``v_{i-1}`` from the radar.
+    """
+
+    signals = ("position", "speed", "command")
+    uses_leader = True
+
+    def __init__(self, n: int, offsets: npt.ArrayLike,
+                 params: PathCACCParams | None = None) -> None:
+        super().__init__(n, offsets)
+        p = params or PathCACCParams()
+        self.params = p
+        _positive("c1", p.c1)
+        _positive("omega_n", p.omega_n)
+        if not (math.isfinite(p.xi) and p.xi >= 1):
+            raise ControllerError(f"xi: must be finite and >= 1 (sqrt(xi^2 - 1)), got {p.xi}")
+        root = math.sqrt(p.xi * p.xi - 1)
+        self.alpha = (1 - p.c1, p.c1, -(2 * p.xi - p.c1 * (p.xi + root)) * p.omega_n,
+                      -(p.xi + root) * p.omega_n * p.c1, -p.omega_n * p.omega_n)
+
+    def _law(self, t, xt, v, a, link, first):
+        a1, a2, a3, a4, a5 = self.alpha
+        xp = self._nbr(link, "position", xt, self.pred)
+        vp = self._nbr(link, "speed", v, self.pred)
+        up = self._nbr(link, "command", self._u_prev, self.pred)
+        vl = self._nbr(link, "speed", v, self.lead)
+        ul = self._nbr(link, "command", self._u_prev, self.lead)
+        eps = -(xp - xt[1:])
+        return a1 * up + a2 * ul + a3 * (v[1:] - vp) + a4 * (v[1:] - vl) + a5 * eps
+
+
+@dataclass(frozen=True)
+class PloegCACCParams:
+    """The CC model's Ploeg CACC gains: kp 0.2, kd 0.7 (the headway, 0.5 s by default, and
+    the 2 m standstill are the platoon's time-headway policy)."""
+
+    kp: float = 0.2
+    kd: float = 0.7
+
+
+@final
+class PloegCACC(PeerProtocol):
+    """Ploeg's CACC: time headway, the predecessor's command as feed-forward.
+
+    Ploeg, Scheepers, van Nunen, van de Wouw & Nijmeijer, "Design and experimental evaluation
+    of cooperative adaptive cruise control", IEEE ITSC 2011: the controller state is the
+    command ``u_i`` itself,
+
+    ``h u_i' = -u_i + k_p e_i + k_d e_i' + u_{i-1}``,
+    ``e_i = d_i - s_0 - h v_i``,  ``e_i' = v_{i-1} - v_i - h a_i``,
+
+    integrated as SUMO's CC model does, by forward Euler over the control step ``dt``:
+    ``u_{i,k} = u_{i,k-1} + dt / h (-u_{i,k-1} + k_p e_i + k_d e_i' + u_{i-1,k-1})``.
+    Defaults ``h = 0.5 s``, ``k_p = 0.2``, ``k_d = 0.7``, ``s_0 = 2 m``.  With the ideal
+    feed-forward the vehicle-to-vehicle transfer is ``Gamma(s) = 1 / (h s + 1)`` whatever the
+    vehicle's lag (strictly string stable).
+    """
+
+    signals = ("position", "speed", "command")
+
+    def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike, step_s: float,
+                 params: PloegCACCParams | None = None) -> None:
+        super().__init__(n, offsets)
+        p = params or PloegCACCParams()
+        self.params = p
+        self.step_s = _positive("step_s", step_s)
+        _positive("kp", p.kp)
+        _positive("kd", p.kd)
+        h = headway_s
+        self.headway = np.broadcast_to(np.asarray(h, dtype=np.float64), (self.n,)).copy()
+        if not (np.isfinite(self.headway[1:]).all() and (self.headway[1:] > 0).all()):
+            raise ControllerError(f"headway_s: must be finite and > 0, got {h!r}")
+        self._state = np.zeros(self.n)
+        self._held = np.zeros(self.n - 1)
+
+    def reset(self) -> None:
+        super().reset()
+        self._state[:] = 0.0
+
+    def _law(self, t, xt, v, a, link, first):
+        if not first:
+            return self._held
+        p = self.params
+        h = self.headway[1:]
+        xp = self._nbr(link, "position", xt, self.pred)
+        vp = self._nbr(link, "speed", v, self.pred)
+        up = self._nbr(link, "command", self._u_prev, self.pred)
+        e = xp - xt[1:] - h * v[1:]
+        edot = vp - v[1:] - h * a[1:]
+        u_old = self._state[1:]
+        self._held = u_old + self.step_s / h * (-u_old + p.kp * e + p.kd * edot + up)
+        self._state[1:] = self._held
+        return self._held
+
+
+#: Peer laws by the names experiment files and ``platoon compare`` use.
+PEERS = {"acc": ACC, "path-cacc": PathCACC, "ploeg-cacc": PloegCACC}
