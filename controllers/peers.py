@@ -68,6 +68,12 @@ class PeerProtocol(ABC):
         Number of vehicles (0 = leader).
     offsets
         Formation offsets ``d_ref`` (shape ``(N,)``).
+    accel_limits, step_s
+        ``(lo, hi)``: the commands a vehicle can ask for; over a step ``step_s`` it cannot
+        ask for more braking than brings it to rest.  What a law remembers of its own
+        command (Ploeg's state) and what it reads as the neighbours' commands without a V2V
+        model are the saturated ones, as in the CC model (whose controller acceleration is
+        bounded by the speeds the vehicle can reach in one step).
     """
 
     order = 2
@@ -77,7 +83,9 @@ class PeerProtocol(ABC):
     uses_leader = False
     signals: tuple[str, ...] = ()
 
-    def __init__(self, n: int, offsets: npt.ArrayLike) -> None:
+    def __init__(self, n: int, offsets: npt.ArrayLike,
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+                 step_s: float | None = None) -> None:
         if n < 2:
             raise ControllerError(f"{type(self).__name__}: needs at least 2 vehicles, got {n}")
         self.n = int(n)
@@ -88,7 +96,14 @@ class PeerProtocol(ABC):
         self.lead: Graph = from_edges(self.n, [(i, 0, 1.0) for i in range(1, self.n)],
                                       name="leader")
         self.operators: tuple = ()
-        self._u = np.zeros(self.n)        # commands of the step being computed
+        if accel_limits is None:
+            self._lo, self._hi = np.full(self.n, -np.inf), np.full(self.n, np.inf)
+        else:
+            self._lo = np.broadcast_to(np.asarray(accel_limits[0], float), (self.n,)).copy()
+            self._hi = np.broadcast_to(np.asarray(accel_limits[1], float), (self.n,)).copy()
+        #: control step: a remembered command never reverses a vehicle, u >= -v / dt
+        self.step_s = None if step_s is None else _positive("step_s", step_s)
+        self._u = np.zeros(self.n)        # commands of the step being computed (saturated)
         self._u_prev = np.zeros(self.n)   # commands of the previous step (what V2V carries)
         self._have_step = False
 
@@ -122,9 +137,17 @@ class PeerProtocol(ABC):
         u = np.zeros(self.n)
         u[1:] = self._law(t, xt, v, a, link, first)
         if first:
-            self._u = u.copy()
+            self._u = self._bounded(u, v)
             self._have_step = True
         return u
+
+    def _bounded(self, u: FloatArray, v: FloatArray) -> FloatArray:
+        """The command a vehicle can realise: within its limits and, over one step, not
+        below standstill (the CC model's ``v_next = max(0, v + u dt)``)."""
+        out = np.clip(u, self._lo, self._hi)
+        if self.step_s is not None:
+            np.maximum(out, -v / self.step_s, out=out)
+        return out
 
     @abstractmethod
     def _law(self, t: float, xt: FloatArray, v: FloatArray, a: FloatArray, link,
@@ -171,8 +194,10 @@ class ACC(PeerProtocol):
     signals = ("position", "speed")
 
     def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike,
-                 params: ACCParams | None = None) -> None:
-        super().__init__(n, offsets)
+                 params: ACCParams | None = None,
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+                 step_s: float | None = None) -> None:
+        super().__init__(n, offsets, accel_limits, step_s)
         p = params or ACCParams()
         self.params = p
         h = headway_s
@@ -227,8 +252,10 @@ class PathCACC(PeerProtocol):
     uses_leader = True
 
     def __init__(self, n: int, offsets: npt.ArrayLike,
-                 params: PathCACCParams | None = None) -> None:
-        super().__init__(n, offsets)
+                 params: PathCACCParams | None = None,
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+                 step_s: float | None = None) -> None:
+        super().__init__(n, offsets, accel_limits, step_s)
         p = params or PathCACCParams()
         self.params = p
         _positive("c1", p.c1)
@@ -280,11 +307,11 @@ class PloegCACC(PeerProtocol):
     signals = ("position", "speed", "command")
 
     def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike, step_s: float,
-                 params: PloegCACCParams | None = None) -> None:
-        super().__init__(n, offsets)
+                 params: PloegCACCParams | None = None,
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> None:
+        super().__init__(n, offsets, accel_limits, step_s)
         p = params or PloegCACCParams()
         self.params = p
-        self.step_s = _positive("step_s", step_s)
         _positive("kp", p.kp)
         _positive("kd", p.kd)
         h = headway_s
@@ -310,7 +337,9 @@ class PloegCACC(PeerProtocol):
         edot = vp - v[1:] - h * a[1:]
         u_old = self._state[1:]
         self._held = u_old + self.step_s / h * (-u_old + p.kp * e + p.kd * edot + up)
-        self._state[1:] = self._held
+        full = np.zeros(self.n)
+        full[1:] = self._held
+        self._state[1:] = self._bounded(full, v)[1:]
         return self._held
 
 

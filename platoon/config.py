@@ -40,11 +40,19 @@ Number = float | tuple[float, ...]
 CONSENSUS_PROTOCOLS = ("compositional", "conventional", "naive")
 #: The peers platoons use today (``controllers.peers``), with their own parameter tables.
 PEER_PROTOCOLS = ("acc", "path-cacc", "ploeg-cacc")
-PROTOCOL_NAMES = (*CONSENSUS_PROTOCOLS, *PEER_PROTOCOLS)
+#: SUMO's own C++ drives the followers (SUMO plant only): its ACC and CACC car-following
+#: models, and the CC model (Plexe) running the same three peers as ``controllers.peers``.
+NATIVE_PROTOCOLS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc")
+PROTOCOL_NAMES = (*CONSENSUS_PROTOCOLS, *PEER_PROTOCOLS, *NATIVE_PROTOCOLS)
 #: The spacing policy each protocol is designed for; another one is refused (``platoon
 #: compare`` gives each controller its own).
 PROTOCOL_POLICY = {"compositional": "constant", "conventional": "constant", "naive": "constant",
-                   "path-cacc": "constant", "acc": "time-headway", "ploeg-cacc": "time-headway"}
+                   "path-cacc": "constant", "acc": "time-headway", "ploeg-cacc": "time-headway",
+                   "cc-path-cacc": "constant", "cc-acc": "time-headway",
+                   "cc-ploeg-cacc": "time-headway", "sumo-acc": "time-headway",
+                   "sumo-cacc": "time-headway"}
+#: The peer law (and parameter table) a CC-model controller runs.
+CC_PEER = {"cc-acc": "acc", "cc-path-cacc": "path-cacc", "cc-ploeg-cacc": "ploeg-cacc"}
 #: What ``platoon compare --controllers`` accepts: the protocols (at the file's operators,
 #: order 2) and ``compositional-3``, the lag-aware third-order compositional law
 #: (``controller.order = 3``; ``[controller.L3]`` defaults to the file's L2).
@@ -200,6 +208,9 @@ class ActuationSpec:
 
     lag_s: Number = 0.0
     leader_lag_s: float = 0.0
+    #: ``exact``: alpha = exp(-h / tau) (the continuous lag sampled exactly); ``plexe``:
+    #: alpha = tau / (tau + h), the backward-Euler lag of SUMO's CC model (Plexe).
+    lag_model: Literal["exact", "plexe"] = "exact"
 
 
 @dataclass(frozen=True)
@@ -417,6 +428,17 @@ def validate(exp: Experiment, file: str) -> None:
     elif ctl.L3 is not None:
         raise InputError("[controller.L3] is used only with controller.order = 3", file=file,
                          field="controller.L3")
+    if ctl.protocol in NATIVE_PROTOCOLS:
+        if exp.plant != "sumo":
+            raise InputError(f"{ctl.protocol!r} is SUMO's own C++ driving the followers; it "
+                             "runs on plant = 'sumo' only (its Python twin on the ideal plant "
+                             f"is {CC_PEER.get(ctl.protocol, 'not available')!r})", file=file,
+                             field="controller.protocol")
+        if ctl.protocol.startswith("cc-") and exp.actuation.lag_model != "plexe":
+            raise InputError(f"{ctl.protocol!r}: the CC model's engine is Plexe's first-order "
+                             "lag (alpha = h / (tau + h)); set actuation.lag_model = 'plexe' "
+                             "so the file says what runs", file=file,
+                             field="actuation.lag_model")
     want = PROTOCOL_POLICY[ctl.protocol]
     if exp.platoon.spacing_policy != want:
         raise InputError(
@@ -564,8 +586,9 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         if op.kind == "gps" and op.seed is None:
             op = dataclasses.replace(op, seed=exp.seed * 1000 + 10 + k)
         ops[label] = op
-    if ctl.protocol in PEER_PROTOCOLS:
-        key = ctl.protocol.replace("-", "_")
+    peer = CC_PEER.get(ctl.protocol, ctl.protocol)
+    if peer in PEER_PROTOCOLS:
+        key = peer.replace("-", "_")
         if getattr(ctl, key) is None:
             defaults = {"acc": ACCParams, "path_cacc": PathCACCParams,
                         "ploeg_cacc": PloegCACCParams}[key]()

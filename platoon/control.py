@@ -13,6 +13,7 @@ import numpy as np
 import controllers as ctl
 from controllers import peers
 from platoon.config import (
+    NATIVE_PROTOCOLS,
     PEER_PROTOCOLS,
     Experiment,
     OperatorSpec,
@@ -78,6 +79,8 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
     c = exp.controller
     if c.protocol in PEER_PROTOCOLS:
         return build_peer(exp, file)
+    if c.protocol in NATIVE_PROTOCOLS:
+        return NativeDriven(exp.n)
     specs = [getattr(c, label) for label in c.operator_labels]
     try:
         graph = build_graph(exp)
@@ -109,11 +112,35 @@ def build_peer(exp: Experiment, file: str = "<experiment>"):
     c = exp.controller
     offsets = desired_offsets(exp)
     _, headway = spacing_policy(exp)
+    limits = (-np.asarray(exp.platoon.decel_max_mps2, float),
+              np.asarray(exp.platoon.accel_max_mps2, float))
     try:
         if c.protocol == "acc":
-            return peers.ACC(exp.n, offsets, headway, c.acc)
+            return peers.ACC(exp.n, offsets, headway, c.acc, limits, exp.step_s)
         if c.protocol == "path-cacc":
-            return peers.PathCACC(exp.n, offsets, c.path_cacc)
-        return peers.PloegCACC(exp.n, offsets, headway, exp.step_s, c.ploeg_cacc)
+            return peers.PathCACC(exp.n, offsets, c.path_cacc, limits, exp.step_s)
+        return peers.PloegCACC(exp.n, offsets, headway, exp.step_s, c.ploeg_cacc, limits)
     except ctl.ControllerError as exc:
         raise InputError(str(exc), file=file, field="controller") from None
+
+
+class NativeDriven:
+    """The 'law' of a SUMO-native controller: SUMO's C++ drives the followers, so every
+    follower's command is NaN (not commanded); the leader is the runner's business."""
+
+    order = 2
+    operators: tuple = ()
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._u = np.full(n, np.nan)
+
+    def accel(self, t: float, x: np.ndarray, v: np.ndarray, link=None) -> np.ndarray:
+        """NaN for every vehicle."""
+        return self._u.copy()
+
+    def record(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
+        """Nothing to remember."""
+
+    def reset(self) -> None:
+        """Nothing to forget."""

@@ -41,6 +41,8 @@ class IdealPlant(Plant):
         Actuator time constants tau per vehicle (0 = none).
     ids : tuple of str, optional
         Member names used in events (default ``platoon.<i>``).
+    lag_model : {"exact", "plexe"}
+        Discretisation of the lag on the ``zoh`` plant (:class:`platoon.plant.DiscreteLag`).
     leader_state : callable, optional
         ``t -> (position_m, speed_mps)`` of a kinematically prescribed leader.  With ``rk4``
         the leader's state is reset to it at the end of every step, so kinks of its profile
@@ -58,13 +60,14 @@ class IdealPlant(Plant):
         lag_s: float | np.ndarray = 0.0,
         leader_state=None,
         ids: tuple[str, ...] | None = None,
+        lag_model: str = "exact",
     ) -> None:
         super().__init__()
         self.n = len(position_m)
         self.step_s = float(step_s)
         self.integrator = integrator
         self.lag_s = np.broadcast_to(np.asarray(lag_s, float), (self.n,)).copy()
-        self._lag = DiscreteLag(self.lag_s, self.step_s)
+        self._lag = DiscreteLag(self.lag_s, self.step_s, lag_model)
         self._lagged = self.lag_s > 0
         self._x = np.array(position_m, float)
         self._v = np.array(speed_mps, float)

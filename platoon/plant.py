@@ -38,19 +38,31 @@ class DiscreteLag:
     plant and the SUMO plant share this class, which is why they agree to rounding with lag as
     without; the ``rk4`` plant integrates the continuous lag instead.
 
+    ``model = "plexe"`` is the engine of SUMO's CC model (Plexe's ``FirstOrderLagModel``)
+    instead, the backward-Euler coefficient ``alpha = tau / (tau + h)`` (0.833 against 0.819
+    for tau = 0.5 s, h = 0.1 s), so that the Python peers and the CC model share one
+    actuator.  (Both clip the command to the vehicle's limits before the lag: the CC model
+    through its speed bounds ``v +- accel dt``, then once more the lag's output, a no-op
+    for a convex combination of values inside the limits.)
+
     Parameters
     ----------
     lag_s : ndarray (N,)
         Time constants tau >= 0 [s].
     step_s : float
+    model : {"exact", "plexe"}
     """
 
-    def __init__(self, lag_s: np.ndarray, step_s: float) -> None:
+    def __init__(self, lag_s: np.ndarray, step_s: float, model: str = "exact") -> None:
         tau = np.asarray(lag_s, float)
         self.lag_s = tau
+        self.model = model
         self.active = bool((tau > 0).any())
-        with np.errstate(divide="ignore"):
-            self.alpha = np.where(tau > 0, np.exp(-step_s / np.where(tau > 0, tau, 1.0)), 0.0)
+        safe = np.where(tau > 0, tau, 1.0)
+        if model == "plexe":  # SUMO's CC model: a_k = h/(tau+h) u_k + tau/(tau+h) a_{k-1}
+            self.alpha = np.where(tau > 0, safe / (safe + step_s), 0.0)
+        else:
+            self.alpha = np.where(tau > 0, np.exp(-step_s / safe), 0.0)
         self.a = np.zeros(tau.shape)
 
     def reset(self, a: np.ndarray) -> None:

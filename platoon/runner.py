@@ -22,6 +22,7 @@ from platoon import __version__
 from platoon import rundir as rd
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
 from platoon.config import (
+    CC_PEER,
     PROTOCOL_POLICY,
     Experiment,
     desired_offsets,
@@ -71,6 +72,7 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             x0, v0, np.asarray(exp.platoon.length_m), exp.step_s,
             integrator=exp.ideal.integrator, lag_s=np.asarray(exp.actuation.lag_s, float),
             leader_state=leader_state, ids=tuple(exp.platoon.ids),
+            lag_model=exp.actuation.lag_model,
         )
     from platoon.sumo import SumoPlant
     from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for
@@ -150,7 +152,9 @@ def simulate(
                                          extra=tuple(snap.extra), headway_s=headway)
             raw = np.zeros(n)
             last_u = None
-            first = [True]
+            sent = np.zeros(n) if link is not None else None  # the applied (saturated) command
+            floor = exp.plant == "sumo"  # SUMO's speeds stop at 0 (the ideal plant has none)
+            first = [True, True]
             noisy = sensing.active
 
             def policy(t: float, x: np.ndarray, v: np.ndarray, acc: np.ndarray) -> np.ndarray:
@@ -171,6 +175,7 @@ def simulate(
                     # the command of the step as the protocol gave it (logged; the logger
                     # flags it saturated when outside [lo, hi])
                     first[0] = False
+                    first[1] = False
                     np.copyto(raw, a)
                     raw[0] = u0
                     if link is not None:
@@ -178,6 +183,11 @@ def simulate(
                 u = np.maximum(a, lo)
                 np.minimum(u, hi, out=u)
                 u[0] = u0
+                if sent is not None and not first[1]:
+                    first[1] = True
+                    np.copyto(sent, u)  # the command each vehicle's packets carry
+                    if floor:  # a car stops, it does not reverse: what it can ask for
+                        np.maximum(sent, -v / exp.step_s, out=sent)
                 return u
 
             bar = _progress(exp.steps, quiet, exp.name)
@@ -200,7 +210,7 @@ def simulate(
                     link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
                 new = plant.advance(policy)
-                last_u = raw
+                last_u = sent
                 if k % every == 0:
                     logger.log(t, snap.position_m, snap.speed_mps,
                                new.accel_mps2 if new is not None else nan_row, raw,
@@ -281,6 +291,10 @@ def run_experiment(
     return simulate(exp, Path(out_dir), file=file, quiet=quiet)
 
 
+#: Default time headway of SUMO's own ACC and CACC car-following models (their ``tau``) [s].
+SUMO_MODEL_HEADWAY_S = 1.0
+
+
 def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") -> Experiment:
     """The same experiment under another controller of
     :data:`platoon.config.CONTROLLER_NAMES` (``platoon compare``), validated again."""
@@ -294,13 +308,16 @@ def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") ->
     want = PROTOCOL_POLICY[name]
     if platoon.spacing_policy != want:
         # each controller with its own spacing policy: a time-headway peer gets its own
-        # default headway (SUMO's CC model's) and the CC model's 2 m standstill
+        # default headway (SUMO's CC model's, or its ACC/CACC models') and a 2 m standstill
         if want == "time-headway":
-            platoon = dataclasses.replace(platoon, spacing_policy=want,
-                                          headway_s=DEFAULT_HEADWAY_S[name],
+            headway = DEFAULT_HEADWAY_S.get(CC_PEER.get(name, name), SUMO_MODEL_HEADWAY_S)
+            platoon = dataclasses.replace(platoon, spacing_policy=want, headway_s=headway,
                                           standstill_m=CC_STANDSTILL_M)
         else:
             platoon = dataclasses.replace(platoon, spacing_policy=want)
-    new = dataclasses.replace(exp, controller=ctl, platoon=platoon,
+    actuation = exp.actuation
+    if name.startswith("cc-"):  # the CC model's engine is Plexe's lag
+        actuation = dataclasses.replace(actuation, lag_model="plexe")
+    new = dataclasses.replace(exp, controller=ctl, platoon=platoon, actuation=actuation,
                               name=f"{exp.name}-{protocol}")
     return experiment_from_dict(to_dict(new), file=file)

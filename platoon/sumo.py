@@ -125,6 +125,11 @@ LEADER_MODES = ("commanded", "traffic")
 #: 0..127. Measured: 31 → capped at lane limit x speedFactor, 95 → not; libsumo silently
 #: masks larger values (128 → 0, 255 → 127, 1000 → 104), so they are refused here.
 SPEED_MODE_MAX = 127
+#: Controllers SUMO's own C++ runs for the followers: its ACC and CACC car-following models,
+#: and the CC model (Plexe's cruise controllers) with its ACC, PATH CACC and Ploeg CACC.
+NATIVE_CONTROLLERS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc")
+#: The CC model's ``ccac`` codes (``Plexe::ACTIVE_CONTROLLER``).
+CC_CONTROLLER_CODES = {"cc-acc": 1, "cc-path-cacc": 2, "cc-ploeg-cacc": 4}
 #: SUMO's default speed mode (all checks on), used for members left to SUMO.
 DEFAULT_SPEED_MODE = 31
 #: Lane-change mode is a bit set of 12 bits (strategic, cooperative, speed gain, keep right,
@@ -250,6 +255,15 @@ class SumoSetup:
         Further SUMO options (``--random`` and options the plant sets itself are refused).
     scenario_file : Path, optional
         Named in error messages about the route, lane and positions (e.g. the scenario.toml).
+    native : str, optional
+        One of :data:`NATIVE_CONTROLLERS`: SUMO's own C++ drives the followers (the plant
+        only feeds them their neighbours' data, observes and logs); the policy's commands for
+        them are ignored.
+    native_vtype : tuple of (attribute, value)
+        Car-following attributes of the followers' vTypes (``carFollowModel`` included).
+    native_settings : tuple of (key, value)
+        CC-model parameters set on every follower at insertion
+        (``vehicle.setParameter(id, "carFollowModel.<key>", value)``).
     """
 
     sumocfg: Path
@@ -280,6 +294,10 @@ class SumoSetup:
     log_emissions: bool = False
     extra_args: tuple[str, ...] = ()
     scenario_file: Path | None = None
+    lag_model: str = "exact"
+    native: str | None = None
+    native_vtype: tuple[tuple[str, str], ...] = ()
+    native_settings: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -371,6 +389,11 @@ class SumoSetup:
         for name in ("fcd_output", "emission_output", "scenario_file"):
             if getattr(self, name) is not None:
                 s(self, name, Path(getattr(self, name)))
+        if self.native is not None and self.native not in NATIVE_CONTROLLERS:
+            raise InputError(f"{self.native!r} is not allowed (one of "
+                             f"{', '.join(NATIVE_CONTROLLERS)})", field="native")
+        s(self, "native_vtype", tuple((str(k), str(v)) for k, v in self.native_vtype))
+        s(self, "native_settings", tuple((str(k), str(v)) for k, v in self.native_settings))
 
     @property
     def n(self) -> int:
@@ -581,6 +604,10 @@ class SumoPlant(Plant):
         if setup.leader_mode == "traffic":
             self._commanded[0] = False
             self._released[0] = True  # never commanded: SUMO's speed mode and car following
+        if setup.native is not None:  # SUMO's own controllers drive the followers
+            self._commanded[1:] = False
+            self._released[1:] = True
+        self._leader_cmd = 0.0  # the leader's last command (fed to the CC model's followers)
         self._override = np.zeros(n, dtype=bool)
         self._emergency = np.zeros(n, dtype=bool)
         self._cut_in = [""] * n
@@ -597,7 +624,7 @@ class SumoPlant(Plant):
         self._fast_leaders = True
         self._commanded_all = bool(self._commanded.all())
         self._released_any = bool(self._released.any())
-        self._lag = DiscreteLag(setup.lag_s, setup.step_s)
+        self._lag = DiscreteLag(setup.lag_s, setup.step_s, setup.lag_model)
         self._t = 0.0  # time of the last reading, s since control start (unrounded)
         self._lo = -setup.decel_max_mps2
         self._hi = setup.accel_max_mps2
@@ -645,12 +672,24 @@ class SumoPlant(Plant):
                                 f"{road.edges[k]!r}")
             self._base[i] = road.offsets[k] + pos
             decel = float(s.decel_max_mps2[i])
+            native = ""
+            min_gap = s.min_gap_m
+            if s.native is not None and (i > 0 or s.native == "sumo-cacc"):
+                attrs = dict(s.native_vtype)
+                if "minGap" in attrs:
+                    min_gap = float(attrs.pop("minGap"))
+                if s.native.startswith("cc-"):
+                    # the CC model's laws read SUMO's gap minus minGap: 0 makes it the gap
+                    min_gap = 0.0
+                    attrs.setdefault("lanesCount", str(1 + max(road.lanes)))
+                    attrs["tauEngine"] = _fmt(s.lag_s[i])
+                native = "".join(f" {k}={quoteattr(v)}" for k, v in attrs.items())
             lines.append(
                 f'  <vType id={quoteattr(vid + ".type")} length="{_fmt(s.lengths_m[i])}" '
-                f'minGap="{_fmt(s.min_gap_m)}" accel="{_fmt(s.accel_max_mps2[i])}" '
+                f'minGap="{_fmt(min_gap)}" accel="{_fmt(s.accel_max_mps2[i])}" '
                 f'decel="{_fmt(decel)}" '
                 f'emergencyDecel="{_fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2))}" '
-                'speedFactor="1" speedDev="0"/>')
+                f'speedFactor="1" speedDev="0"{native}/>')
             lines.append(f'  <route id={quoteattr(vid + ".route")} '
                          f'edges="{" ".join(road.edges[k:])}"/>')
             lines.append(
@@ -797,6 +836,9 @@ class SumoPlant(Plant):
                         continue
                     present[i] = True
                     veh.setLaneChangeMode(vid, s.lane_change_mode)
+                    if i > 0 and s.native is not None and s.native.startswith("cc-"):
+                        for key, value in s.native_settings:
+                            veh.setParameter(vid, f"carFollowModel.{key}", value)
                     if self._commanded[i]:
                         veh.setSpeedMode(vid, s.speed_mode)
                         veh.setSpeed(vid, float(s.initial_speeds_mps[i]))  # hold until control
@@ -1033,12 +1075,20 @@ class SumoPlant(Plant):
             if partial:  # members left to SUMO keep their own acceleration in the lag state
                 self._lag.a = u = np.where(want, u, self._a)
         target = self._v + u * self.step_s
+        if self._lag.active and (target < 0).any():
+            # the car stops instead of reversing: the actuator realises -v/dt, and that is
+            # the acceleration the lag goes on from (as the CC model's engine does)
+            stop = target < 0
+            self._lag.a[stop] = -self._v[stop] / self.step_s
         np.maximum(target, 0.0, out=target)
         if partial:
             target[~want] = np.nan  # not commanded (no override check either)
         self._target = target
         api = self._api(libsumo)
         try:
+            if self.setup.native in ("cc-path-cacc", "cc-ploeg-cacc"):
+                self._feed_cc(libsumo)
+            self._leader_cmd = float(u[0]) if np.isfinite(u[0]) else 0.0
             if partial:
                 self._hand_over(libsumo, want)
                 on = np.flatnonzero(want)
@@ -1051,6 +1101,26 @@ class SumoPlant(Plant):
             raise SimulationError(f"SUMO failed at t = {t:.3f} s: {exc}"
                                   + self._messages_suffix()) from None
         return self._after_step(libsumo)
+
+    def _feed_cc(self, libsumo: object) -> None:
+        """Give every CC-model follower its leader's and predecessor's data, as a platooning
+        application does through V2V every step: speed, acceleration and controller
+        acceleration (``carFollowModel.cclsa`` / ``ccpsa``; the values read at the start of
+        the step, so the controller accelerations are the previous step's)."""
+        veh = libsumo.vehicle
+        ids = self.ids
+        t = self._t
+        prev = (float(self._v[0]), float(self._a[0]), self._leader_cmd)
+        lead = f"{prev[0]!r}:{prev[1]!r}:0:0:{t!r}:{prev[2]!r}:0:0:0"
+        path = self.setup.native == "cc-path-cacc"
+        for i in range(1, self.n):
+            if path:
+                veh.setParameter(ids[i], "carFollowModel.cclsa", lead)
+            veh.setParameter(ids[i], "carFollowModel.ccpsa", f"{prev[0]!r}:{prev[1]!r}:0:0:"
+                             f"{t!r}:{prev[2]!r}:0:0:0")
+            if i + 1 < self.n:  # this follower's own data, for the one behind it
+                sa = veh.getParameter(ids[i], "carFollowModel.ccsa").split(":")
+                prev = (float(sa[0]), float(sa[1]), float(sa[2]))
 
     def _hand_over(self, libsumo: object, want: np.ndarray) -> None:
         """Release the members that are no longer commanded to SUMO, take back the others."""

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from platoon.config import Experiment, initial_state
+from platoon.config import NATIVE_PROTOCOLS, Experiment, initial_state, spacing_policy
 from platoon.errors import InputError
 from platoon.scenarios import load_scenario
 
@@ -82,6 +82,8 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             time_to_teleport_s=s.time_to_teleport_s,
             stop_on_collision=s.stop_on_collision,
             lag_s=exp.actuation.lag_s,
+            lag_model=exp.actuation.lag_model,
+            **native_controller(exp, file),
             leader_mode="traffic" if exp.leader.profile == "traffic" else "commanded",
             vehicle_ids=tuple(exp.platoon.ids) if exp.platoon.ids else None,
             warmup_s=warmup,
@@ -97,3 +99,47 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             msg = str(exc).split(": ", 1)[-1] if exc.field else str(exc)
             raise InputError(msg, file=file, field=field) from None
         raise
+
+
+#: The CC model caps a vehicle's speed at its cruise speed ``ccds`` (default 14 m/s) even when
+#: a CACC is active (``setChosenSpeedFactor``); the CACCs get one no road reaches [m/s].
+NO_CRUISE_LIMIT = "100"
+
+
+def native_controller(exp: Experiment, file: str = "<experiment>") -> dict:
+    """``native``, ``native_vtype`` and ``native_settings`` of a SUMO-native controller: the
+    followers' car-following model and its parameters, from the same tables as the Python
+    peers (``[controller.acc]``, ``[controller.path_cacc]``, ``[controller.ploeg_cacc]``) and
+    the spacing policy.  Empty for a Python law."""
+    name = exp.controller.protocol
+    if name not in NATIVE_PROTOCOLS:
+        return {}
+    c = exp.controller
+    gap0, headway = spacing_policy(exp)
+    for label, arr in (("platoon.headway_s", headway), ("platoon.spacing_m", gap0)):
+        if np.ptp(arr[1:]) > 0:
+            raise InputError(f"{name!r} takes one value for every follower; got "
+                             f"{arr[1:].tolist()!r}", file=file, field=label)
+    h, g = float(headway[-1]), float(gap0[-1])
+    fmt = repr
+    if name in ("sumo-acc", "sumo-cacc"):  # desired gap: minGap + tau v (Milanes & Shladover)
+        model = "ACC" if name == "sumo-acc" else "CACC"
+        return {"native": name, "native_vtype": (("carFollowModel", model), ("tau", fmt(h)),
+                                                 ("minGap", fmt(g)))}
+    vtype = [("carFollowModel", "CC")]
+    if name == "cc-acc":
+        p = c.acc
+        vtype += [("lambda", fmt(p.lambda_per_s)), ("kp", fmt(p.cruise_kp)),
+                  ("ccAccel", fmt(p.cruise_accel_mps2)), ("ccDecel", fmt(p.cruise_decel_mps2))]
+        settings = [("ccac", "1"), ("ccds", fmt(p.cruise_speed_mps)), ("ccaht", fmt(h))]
+    elif name == "cc-path-cacc":
+        p = c.path_cacc
+        vtype += [("c1", fmt(p.c1)), ("xi", fmt(p.xi)), ("omegaN", fmt(p.omega_n)),
+                  ("constSpacing", fmt(g))]
+        settings = [("ccac", "2"), ("ccsp", fmt(g)), ("ccds", NO_CRUISE_LIMIT)]
+    else:
+        p = c.ploeg_cacc
+        vtype += [("ploegH", fmt(h)), ("ploegKp", fmt(p.kp)), ("ploegKd", fmt(p.kd))]
+        settings = [("ccac", "4"), ("ccph", fmt(h)), ("ccpkp", fmt(p.kp)),
+                    ("ccpkd", fmt(p.kd)), ("ccds", NO_CRUISE_LIMIT)]
+    return {"native": name, "native_vtype": tuple(vtype), "native_settings": tuple(settings)}
