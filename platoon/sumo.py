@@ -90,10 +90,9 @@ import os
 import shutil
 import sys
 import tempfile
-import xml.etree.ElementTree as ET
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 from xml.sax.saxutils import quoteattr
@@ -102,6 +101,7 @@ import numpy as np
 
 from platoon.errors import InputError, SimulationError
 from platoon.plant import Event, Plant, Policy, Snapshot
+from platoon.road import Road
 
 if TYPE_CHECKING:
     from platoon.scenarios import Scenario
@@ -175,6 +175,29 @@ def _as_array(name: str, value: object, n: int | None, *, positive: bool = False
     return arr
 
 
+#: vType attributes the platoon's own fields set (not overridable through vtype_attrs).
+_OWN_VTYPE_ATTRS = ("id", "length", "minGap", "accel", "decel")
+
+
+def _vtype_attrs(name: str, attrs: object) -> dict[str, str] | None:
+    """Validated SUMO vType attributes: identifier names, values as strings."""
+    if attrs is None:
+        return None
+    if not isinstance(attrs, dict):
+        raise InputError(f"{attrs!r} is not a table of vType attributes", field=name)
+    out = {}
+    for k, v in attrs.items():
+        if not isinstance(k, str) or not k.replace("_", "a").isalnum() or not k[0].isalpha():
+            raise InputError(f"{k!r} is not a SUMO vType attribute name", field=name)
+        if k in _OWN_VTYPE_ATTRS:
+            raise InputError(f"{k!r} is set by the platoon's own fields (platoon.length_m, "
+                             "min_gap_m, accel_max_mps2, decel_max_mps2)", field=f"{name}.{k}")
+        if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+            raise InputError(f"{v!r} is not a string or a number", field=f"{name}.{k}")
+        out[k] = v if isinstance(v, str) else repr(v)
+    return out
+
+
 def _sumo_load_messages(sumocfg: Path, timeout_s: float = 30.0) -> str:
     """What the ``sumo`` binary of the eclipse-sumo wheel prints when loading ``sumocfg``."""
     import subprocess
@@ -204,10 +227,14 @@ class SumoSetup:
     ----------
     sumocfg : Path
         The scenario's SUMO configuration (network, background routes).
-    route_id, route_edges
-        Exactly one: a route id of the configuration's route files, or the edge ids.
-    lane : int
-        Lane index on the route's first edge; the platoon follows that lane's connections.
+    route_id, route_edges, from_edge
+        Exactly one: a route id wherever the configuration's route files define it (a
+        ``<route>``, or the route of a ``<vehicle>``, ``<flow>`` or ``<trip>`` of that id), the
+        edge ids, or ``from_edge`` with ``to_edge`` (and ``via_edges``) routed by sumolib.
+    lane : int or None
+        Lane index on the route's first edge; ``None``: chosen from the connections (the
+        rightmost lane from which the route is driven without a lane change). The lanes along
+        the route follow the connections (:func:`platoon.road.choose_lanes`).
     lengths_m, min_gap_m, accel_max_mps2, decel_max_mps2
         Per-member vehicle length, common minGap, and acceleration limits (positive).
     initial_positions_m : ndarray (N,)
@@ -247,12 +274,27 @@ class SumoSetup:
         Further SUMO options (``--random`` and options the plant sets itself are refused).
     scenario_file : Path, optional
         Named in error messages about the route, lane and positions (e.g. the scenario.toml).
+    to_edge : str, optional
+    via_edges : tuple of str
+    lane_overrides : dict of str to int, optional
+        Pins the lane on the edges named (the rest is chosen around them).
+    background_traffic : bool
+        False: the configuration's route files are not loaded (the platoon drives alone).
+    vtype_attrs, leader_vtype_attrs : dict of str to str
+        Further SUMO vType attributes of every member (e.g. ``carFollowModel``, ``sigma``,
+        ``tau``, ``vClass``) and, over those, of the leader (they matter where SUMO drives: the
+        ``traffic`` leader, a released member). ``length``, ``minGap``, ``accel`` and ``decel``
+        come from the platoon's own fields.
+    log_file : Path, optional
+        SUMO's own output (stdout, stderr, warnings) for the plant's lifetime goes here
+        (written as a hidden temporary file and renamed into place at :meth:`SumoPlant.close`)
+        instead of the terminal.
     """
 
     sumocfg: Path
     route_id: str | None
     route_edges: tuple[str, ...] | None
-    lane: int
+    lane: int | None
     lengths_m: np.ndarray
     min_gap_m: float
     accel_max_mps2: np.ndarray
@@ -277,12 +319,42 @@ class SumoSetup:
     log_emissions: bool = False
     extra_args: tuple[str, ...] = ()
     scenario_file: Path | None = None
+    from_edge: str | None = None
+    to_edge: str | None = None
+    via_edges: tuple[str, ...] = ()
+    lane_overrides: dict[str, int] | None = None
+    background_traffic: bool = True
+    vtype_attrs: dict[str, str] | None = None
+    leader_vtype_attrs: dict[str, str] | None = None
+    log_file: Path | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "sumocfg", Path(self.sumocfg))
-        if (self.route_id is None) == (self.route_edges is None):
-            raise InputError("give exactly one of route_id and route_edges", field="route_id")
+        given = [self.route_id is not None, self.route_edges is not None,
+                 self.from_edge is not None]
+        if sum(given) != 1:
+            raise InputError("give exactly one of route_id, route_edges and from_edge/to_edge",
+                             field="route_id")
+        if (self.from_edge is None) != (self.to_edge is None):
+            raise InputError("from_edge and to_edge go together", field="to_edge")
+        for name in ("from_edge", "to_edge"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, str) or not v):
+                raise InputError(f"{v!r} is not an edge id", field=name)
+        via = tuple(self.via_edges)
+        if not all(isinstance(e, str) and e for e in via):
+            raise InputError(f"{list(via)!r} is not a list of edge ids", field="via_edges")
+        s(self, "via_edges", via)
+        if self.lane_overrides is not None:
+            lanes = dict(self.lane_overrides)
+            for e, k in lanes.items():
+                if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+                    raise InputError(f"{k!r} is not a lane index (an integer >= 0)",
+                                     field=f"lanes.{e}")
+            s(self, "lane_overrides", {str(e): int(k) for e, k in lanes.items()})
+        for name in ("vtype_attrs", "leader_vtype_attrs"):
+            s(self, name, _vtype_attrs(name, getattr(self, name)))
         if self.route_id is not None and (not isinstance(self.route_id, str) or not self.route_id):
             raise InputError(f"{self.route_id!r} is not a route id", field="route_id")
         if self.route_edges is not None:
@@ -294,6 +366,8 @@ class SumoSetup:
         for name, hi in (("lane", None), ("seed", None), ("speed_mode", SPEED_MODE_MAX),
                          ("lane_change_mode", LANE_CHANGE_MODE_MAX)):
             value = getattr(self, name)
+            if name == "lane" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0 \
                     or (hi is not None and value > hi):
                 allowed = "an integer >= 0" if hi is None else f"an integer bit set 0..{hi}"
@@ -360,7 +434,7 @@ class SumoSetup:
                 raise InputError(f"{a!r} is not allowed: {_FORBIDDEN_ARGS[key]}",
                                  field="extra_args")
         s(self, "extra_args", args)
-        for name in ("fcd_output", "emission_output", "scenario_file"):
+        for name in ("fcd_output", "emission_output", "scenario_file", "log_file"):
             if getattr(self, name) is not None:
                 s(self, name, Path(getattr(self, name)))
 
@@ -368,6 +442,11 @@ class SumoSetup:
     def n(self) -> int:
         """Number of members."""
         return int(self.lengths_m.size)
+
+    @property
+    def vclass(self) -> str:
+        """The members' SUMO vehicle class (lanes are chosen among those open to it)."""
+        return (self.vtype_attrs or {}).get("vClass", "passenger")
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, n: int, *, spacing_m: float = 10.0,
@@ -394,125 +473,51 @@ class SumoSetup:
 # --------------------------------------------------------------------------- network
 
 
-@dataclass
-class _Road:
-    """The platoon's road: route edges, lane on each, and cumulative offsets."""
-
-    edges: list[str]
-    lanes: list[int]              # lane index on each edge
-    lane_lengths: list[float]
-    offsets: np.ndarray           # route position of the start of each edge
-    length_m: float               # route position of the end of the last edge
-    additional_files: list[Path] = field(default_factory=list)
-    #: (start_m, end_m, lane_id) of every lane of the path, junction-internal lanes included
-    path_lanes: list[tuple[float, float, str]] = field(default_factory=list)
+#: The road is read by :mod:`platoon.road` (sumolib); the old name stays for benchmarks.
+_Road = Road
 
 
-def _files_of(cfg: Path, root: ET.Element, option: str) -> list[Path]:
-    node = root.find(f"./input/{option}")
-    if node is None:
-        node = root.find(f".//{option}")
-    if node is None or not node.get("value"):
-        return []
-    return [(cfg.parent / v.strip()).resolve() for v in node.get("value", "").split(",")
-            if v.strip()]
+def _read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
+    """Resolve the configuration, read the network and find the route and its lanes.
 
+    ``workdir`` holds the resolved configuration (a temporary directory when not given).
+    """
+    from platoon import road as rd
 
-def _parse(path: Path, what: str) -> ET.Element:
+    where = str(setup.scenario_file or setup.sumocfg)
+    own = workdir is None
+    work = Path(tempfile.mkdtemp(prefix="platoon-road-")) if own else Path(workdir)
     try:
-        return ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise InputError(f"malformed {what}: {exc}", file=str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot read {what}: {exc.strerror}", file=str(path)) from None
-
-
-def _read_road(setup: SumoSetup) -> _Road:
-    """Read net and routes named by the sumocfg; validate route, lane and positions."""
-    cfg = setup.sumocfg
-    where = str(setup.scenario_file or cfg)
-    root = _parse(cfg, "SUMO configuration")
-    nets = _files_of(cfg, root, "net-file")
+        options = rd.resolve_config(setup.sumocfg, work)
+    finally:
+        if own:
+            shutil.rmtree(work, ignore_errors=True)
+    nets = rd._file_list(options, "net-file")
     if len(nets) != 1:
-        raise InputError(f"needs exactly one <net-file>, found {len(nets)}", file=str(cfg),
-                         field="net-file")
-    net = _parse(nets[0], "network")
-    lanes: dict[str, list[tuple[str, float]]] = {}
-    internal_len: dict[str, float] = {}
-    for edge in net.iter("edge"):
-        eid = edge.get("id", "")
-        internal = edge.get("function") == "internal"
-        ls = [(lane.get("id", ""), float(lane.get("length", "nan"))) for lane in
-              edge.iter("lane")]
-        if internal:
-            internal_len.update(ls)
-        else:
-            lanes[eid] = ls
-    conns: dict[tuple[str, int], list[tuple[str, int, str]]] = {}
-    for c in net.iter("connection"):
-        key = (c.get("from", ""), int(c.get("fromLane", "0")))
-        conns.setdefault(key, []).append((c.get("to", ""), int(c.get("toLane", "0")),
-                                          c.get("via", "")))
+        raise InputError(f"needs exactly one net-file, found {len(nets)}",
+                         file=str(setup.sumocfg), field="net-file")
+    net = rd.read_net(nets[0])
+    routes = rd._file_list(options, "route-files")
+    vclass = setup.vclass
     if setup.route_id is not None:
-        routes = _files_of(cfg, root, "route-files")
-        found = None
-        for rf in routes:
-            for r in _parse(rf, "routes file").iter("route"):
-                if r.get("id") == setup.route_id:
-                    found = r
-                    break
-            if found is not None:
-                break
-        if found is None:
-            raise InputError(
-                f"unknown route {setup.route_id!r}: not defined (as a top-level <route id=...>)"
-                f" in {', '.join(str(r) for r in routes) or 'any route file of ' + str(cfg)}",
-                file=where, field="route")
-        edges = found.get("edges", "").split()
-        try:
-            edges = edges * (1 + int(found.get("repeat", "0")))
-        except ValueError:
-            raise InputError(f"route {setup.route_id!r}: repeat={found.get('repeat')!r} is not "
-                             "an integer", file=where, field="route") from None
+        edges, source = rd.find_route(net, routes, setup.route_id, vclass, where)
+    elif setup.route_edges is not None:
+        edges, source = list(setup.route_edges), "the edges given"
     else:
-        edges = list(setup.route_edges or ())
+        edges = rd.route_between(net, setup.from_edge, setup.to_edge, setup.via_edges, vclass,
+                                 where, "from_edge")
+        source = f"routed from {setup.from_edge!r} to {setup.to_edge!r}" + (
+            f" via {', '.join(map(repr, setup.via_edges))}" if setup.via_edges else "")
     if not edges:
         raise InputError("the route has no edges", file=where, field="route")
     for e in edges:
-        if e not in lanes:
+        if not net.hasEdge(e) or net.getEdge(e).getFunction() == "internal":
             raise InputError(f"unknown edge {e!r}: not in the network {nets[0]}", file=where,
                              field="route" if setup.route_id else "edges")
-    n_lanes = len(lanes[edges[0]])
-    if setup.lane >= n_lanes:
-        raise InputError(f"lane {setup.lane} is out of range: edge {edges[0]!r} has {n_lanes} "
-                         f"lane(s), indices 0..{n_lanes - 1}", file=where, field="lane")
-    lane_idx = [setup.lane]
-    lane_len = [lanes[edges[0]][setup.lane][1]]
-    offsets = [0.0]
-    path = [(0.0, lane_len[0], f"{edges[0]}_{setup.lane}")]
-    for k in range(len(edges) - 1):
-        here, nxt = edges[k], edges[k + 1]
-        options = [c for c in conns.get((here, lane_idx[-1]), []) if c[0] == nxt]
-        if not options:
-            raise InputError(f"lane {lane_idx[-1]} of edge {here!r} has no connection to the "
-                             f"next route edge {nxt!r} (the platoon does not change lanes)",
-                             file=where, field="lane")
-        to_lane, via = options[0][1], options[0][2]
-        seg = 0.0
-        while via:  # chain of junction-internal lanes
-            start = offsets[-1] + lane_len[-1] + seg
-            seg += internal_len.get(via, 0.0)
-            path.append((start, offsets[-1] + lane_len[-1] + seg, via))
-            vedge, _, vidx = via.rpartition("_")
-            nexts = [c for c in conns.get((vedge, int(vidx)), []) if c[2]]
-            via = nexts[0][2] if nexts else ""
-        offsets.append(offsets[-1] + lane_len[-1] + seg)
-        lane_idx.append(to_lane)
-        lane_len.append(lanes[nxt][to_lane][1])
-        path.append((offsets[-1], offsets[-1] + lane_len[-1], f"{nxt}_{to_lane}"))
-    return _Road(edges=edges, lanes=lane_idx, lane_lengths=lane_len,
-                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
-                 additional_files=_files_of(cfg, root, "additional-files"), path_lanes=path)
+    lanes = rd.choose_lanes(net, edges, setup.lane, setup.lane_overrides, vclass, where)
+    return rd.build_road(net, edges, lanes, vclass,
+                         additional_files=rd._file_list(options, "additional-files"),
+                         route_files=routes, net_file=nets[0], source=source, options=options)
 
 
 # --------------------------------------------------------------------------- the plant
@@ -637,12 +642,15 @@ class SumoPlant(Plant):
                                 f"{road.edges[k]!r}")
             self._base[i] = road.offsets[k] + pos
             decel = float(s.decel_max_mps2[i])
+            attrs = {"emergencyDecel": _fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2)),
+                     "speedFactor": "1", "speedDev": "0", **(s.vtype_attrs or {})}
+            if i == 0:
+                attrs.update(s.leader_vtype_attrs or {})
+            more = "".join(f" {k}={quoteattr(v)}" for k, v in attrs.items())
             lines.append(
                 f'  <vType id={quoteattr(vid + ".type")} length="{_fmt(s.lengths_m[i])}" '
                 f'minGap="{_fmt(s.min_gap_m)}" accel="{_fmt(s.accel_max_mps2[i])}" '
-                f'decel="{_fmt(decel)}" '
-                f'emergencyDecel="{_fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2))}" '
-                'speedFactor="1" speedDev="0"/>')
+                f'decel="{_fmt(decel)}"{more}/>')
             lines.append(f'  <route id={quoteattr(vid + ".route")} '
                          f'edges="{" ".join(road.edges[k:])}"/>')
             lines.append(
@@ -659,7 +667,12 @@ class SumoPlant(Plant):
     def _command(self, road: _Road, add: Path) -> list[str]:
         s = self.setup
         adds = [str(p) for p in road.additional_files] + [str(add)]
-        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds),
+        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds)]
+        if not s.background_traffic:  # the platoon alone: none of the configuration's routes
+            empty = self._tmp / "no-traffic.rou.xml"
+            empty.write_text("<routes/>\n")
+            cmd += ["--route-files", str(empty)]
+        cmd += [
                "--step-length", _fmt(s.step_s), "--seed", str(s.seed),
                "--step-method.ballistic", "true",
                "--collision.action", s.collision_action,
@@ -739,7 +752,7 @@ class SumoPlant(Plant):
         self._start_edge: list[tuple[str, int, float]] = []
         try:
             try:
-                road = _read_road(s)
+                road = _read_road(s, self._tmp)
             except InputError as exc:
                 if "malformed" in str(exc):
                     # Let SUMO speak (its text names file, line and column in its own terms),
