@@ -169,13 +169,26 @@ class IdealSpec:
 
 @dataclass(frozen=True)
 class SumoSpec:
-    """Where and how the platoon drives on SUMO (used when ``plant = "sumo"``)."""
+    """Where and how the platoon drives on SUMO (used when ``plant = "sumo"``).
+
+    The route: a shipped ``scenario`` (a name, or a directory relative to the experiment
+    file) or a user ``sumocfg``, with ``route`` (an id wherever SUMO defines it), ``edges``,
+    or ``from_edge``/``to_edge`` (+ ``via_edges``). ``lane`` is the first edge's lane (default:
+    the scenario's, else chosen from the connections); ``lanes`` pins lanes per edge id.
+    ``warmup_s`` and ``background_traffic`` override the scenario's; ``vtype`` and
+    ``leader_vtype`` are further SUMO vType attributes of the members and of the leader (e.g.
+    ``carFollowModel``, ``sigma``, ``tau``). Paths are relative to the experiment file.
+    """
 
     scenario: str = "highway"
     sumocfg: str | None = None
     route: str | None = None
     edges: tuple[str, ...] | None = None
+    from_edge: str | None = None
+    to_edge: str | None = None
+    via_edges: tuple[str, ...] = ()
     lane: int | None = None
+    lanes: dict[str, int] | None = None
     depart_pos_m: float | None = None
     speed_mode: int = 0
     lane_change_mode: int = 0
@@ -188,6 +201,10 @@ class SumoSpec:
     emission_output: bool = False
     log_emissions: bool = False
     extra_args: tuple[str, ...] = ()
+    warmup_s: float | None = None
+    background_traffic: bool | None = None
+    vtype: dict[str, str | float] | None = None
+    leader_vtype: dict[str, str | float] | None = None
 
 
 @dataclass(frozen=True)

@@ -211,39 +211,38 @@ def find_route(net, route_files: Sequence[Path], route_id: str, vclass: str = DE
     import sumolib
 
     want = route_id[1:] if route_id.startswith("!") else route_id
-    holders: dict[str, tuple[object, Path]] = {}
-    routes: dict[str, tuple[object, Path]] = {}
+    found = None
     for rf in route_files:
+        inner = None  # an element's embedded <route>: sumolib yields it just before the element
         try:
             for el in sumolib.xml.parse(str(rf), list(ROUTE_HOLDERS)):
                 eid = el.getAttributeSecure("id")
-                if eid is None:
-                    continue
                 if el.name == "route":
-                    routes.setdefault(eid, (el, rf))
-                    if eid == route_id:
+                    if eid is None:
+                        inner = el
+                    elif eid == route_id:
+                        found = (el, rf, None)
                         break
-                else:
-                    holders.setdefault(eid, (el, rf))
-                    if eid == want and route_id not in routes:
-                        break
+                    continue
+                if eid == want and found is None:
+                    found = (el, rf, inner)
+                inner = None
         except Exception as exc:  # noqa: BLE001 - malformed XML from the parser
             raise InputError(f"malformed routes file: {exc}", file=str(rf)) from None
-        if route_id in routes or want in holders:
+        if found is not None and found[0].name == "route":
             break
-    if route_id in routes:
-        el, rf = routes[route_id]
+    if found is not None and found[0].name == "route":
+        el, rf, _ = found
         what = f"route {route_id!r} in {rf.name}"
         return _repeat(str(el.edges).split(), el, what, where), what
-    if want in holders:
-        el, rf = holders[want]
+    if found is not None:
+        el, rf, inner = found
         what = f"the route of <{el.name} id={want!r}> in {rf.name}"
         ref = el.getAttributeSecure("route")  # an attribute: a reference to a route id
         if ref:
             edges, _ = find_route(net, route_files, ref, vclass, where)
             return edges, f"route {ref!r} of <{el.name} id={want!r}> in {rf.name}"
-        if el.hasChild("route"):  # the route inside the element
-            inner = el.getChild("route")[0]
+        if inner is not None:  # the route inside the element
             return _repeat(str(inner.edges).split(), inner, what, where), what
         src, dst = el.getAttributeSecure("attr_from"), el.getAttributeSecure("to")
         if src and dst:

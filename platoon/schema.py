@@ -47,6 +47,8 @@ def _type_name(tp: Any) -> str:
         return f"a list of {_type_name(inner)}"
     if origin is typing.Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is dict:
+        return f"a table of {_type_name(typing.get_args(tp)[1])}"
     if tp is type(None):
         return "absent"
     if dataclasses.is_dataclass(tp):
@@ -118,6 +120,12 @@ class Loader:
             if not isinstance(value, list):
                 raise self.error(field, f"expected {_type_name(tp)}, got {value!r}")
             return tuple(self.convert(inner, v, f"{field}[{i}]") for i, v in enumerate(value))
+        if origin is dict:
+            key_tp, value_tp = typing.get_args(tp)
+            if not isinstance(value, dict):
+                raise self.error(field, f"expected {_type_name(tp)}, got {value!r}")
+            return {self.convert(key_tp, k, field): self.convert(value_tp, v, _join(field, k))
+                    for k, v in value.items()}
         if dataclasses.is_dataclass(tp):
             return self.load(tp, value, field)
         if tp is float:

@@ -538,6 +538,62 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
+class _Console:
+    """SUMO's console output (fds 1 and 2, written by its C++ code) into a log file.
+
+    Python's own ``sys.stdout``/``sys.stderr``, where they write to those fds, are pointed
+    at duplicates of the original ones meanwhile, so the tool's lines (progress bars,
+    messages) still reach the terminal. The file is written under a hidden temporary name
+    and renamed into place by :meth:`restore`.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        self.fh = open(self.tmp, "wb")  # noqa: SIM115 - closed in restore()
+        self.saved: dict[int, int] = {}
+        self.streams: dict[str, object] = {}
+        for fd, name in ((1, "stdout"), (2, "stderr")):
+            stream = getattr(sys, name)
+            try:
+                uses_fd = stream.fileno() == fd
+            except (AttributeError, OSError, ValueError):  # pytest capsys, StringIO, ...
+                uses_fd = False
+            self.saved[fd] = os.dup(fd)
+            if uses_fd:
+                self.streams[name] = stream
+                setattr(sys, name, open(os.dup(self.saved[fd]), "w", buffering=1,  # noqa: SIM115
+                                        encoding=getattr(stream, "encoding", None) or "utf-8",
+                                        errors="replace"))
+            os.dup2(self.fh.fileno(), fd)
+
+    def write(self, text: str) -> None:
+        self.fh.write(text.encode(errors="replace"))
+        self.fh.flush()
+
+    def restore(self) -> None:
+        """Give the fds back (idempotent) and rename the log into place."""
+        if self.fh.closed:
+            return
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)  # C stdio buffers of SUMO's messages
+        except (OSError, AttributeError):
+            pass
+        for name, stream in self.streams.items():
+            getattr(sys, name).close()
+            setattr(sys, name, stream)
+        for fd, saved in self.saved.items():
+            os.dup2(saved, fd)
+            os.close(saved)
+        self.fh.close()
+        os.replace(self.tmp, self.path)
+
+
 class SumoPlant(Plant):
     """A platoon driven in SUMO through libsumo (see the module docstring for the design).
 
@@ -563,6 +619,7 @@ class SumoPlant(Plant):
         self._started = False
         self._closed = False
         self._tmp: Path | None = None
+        self._console: _Console | None = None
         self._t0 = 0.0
         self.version: tuple[int, str] | None = None
         #: The reading after the step that ended control (e.g. the collision), if available.
@@ -719,7 +776,10 @@ class SumoPlant(Plant):
                              + (f"\nSUMO said:\n{text}" if text else ""),
                              file=str(self.setup.sumocfg))
         if text:
-            print(text, file=sys.stderr)
+            if self._console is not None:
+                self._console.write(text + "\n")
+            else:
+                print(text, file=sys.stderr)
         _version = self.version
         _active = self
         self._started = True
@@ -749,6 +809,8 @@ class SumoPlant(Plant):
             raise InputError(f"no such SUMO configuration: {s.sumocfg}", field="sumocfg",
                              file=str(s.scenario_file) if s.scenario_file else None)
         self._tmp = Path(tempfile.mkdtemp(prefix="platoon-sumo-"))
+        if s.log_file is not None:
+            self._console = _Console(s.log_file)
         self._start_edge: list[tuple[str, int, float]] = []
         try:
             try:
@@ -1141,6 +1203,9 @@ class SumoPlant(Plant):
                 pass
             if _active is self:
                 _active = None
+        if self._console is not None:
+            self._console.restore()
+            self._console = None
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None

@@ -2,7 +2,11 @@
 
 Where the platoon drives comes from the named scenario's ``scenario.toml`` (route, lane, the
 leader's departure position, warm-up) unless the experiment's ``[sumo]`` table overrides it,
-or from the user's own network: ``sumocfg`` plus ``route`` or ``edges``.
+or from the user's own network: ``sumocfg`` plus ``route``, ``edges`` or ``from_edge`` /
+``to_edge``. Every path in the experiment file (``sumocfg``, a ``scenario`` given as a
+directory) is relative to the experiment file, not to the working directory. A user network
+gets the same traffic settings as a shipped scenario: ``warmup_s``, ``background_traffic``,
+the members' and the traffic leader's vType attributes.
 """
 
 from __future__ import annotations
@@ -16,38 +20,80 @@ from platoon.errors import InputError
 from platoon.scenarios import load_scenario
 
 
+def _scenario_ref(name: str, base: Path) -> str | Path:
+    """A scenario name as it is, a path (anything with a separator or a dot) relative to
+    ``base`` (the experiment file's directory)."""
+    p = Path(name)
+    if len(p.parts) == 1 and not p.suffix and not name.startswith("."):
+        return name
+    return p if p.is_absolute() else base / p
+
+
 def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None = None):
-    """The :class:`~platoon.sumo.SumoSetup` of ``exp`` (outputs go to ``out_dir``)."""
+    """The :class:`~platoon.sumo.SumoSetup` of ``exp``.
+
+    Parameters
+    ----------
+    exp : Experiment
+    file : str
+        The experiment file, named in error messages.
+    out_dir : Path, optional
+        The run directory: SUMO outputs (``sumo.log``, fcd, emissions) go there.
+
+    Raises
+    ------
+    InputError
+        An inconsistent ``[sumo]`` table (the message names the file and the field).
+    """
     from platoon.sumo import SumoSetup
 
     s = exp.sumo
     base = Path(exp.base_dir) if exp.base_dir else Path.cwd()
     warmup = 0.0
+    background = True
     scenario_file = None
+    ways = [k for k in ("route", "edges", "from_edge") if getattr(s, k) is not None]
+    if len(ways) > 1:
+        raise InputError(f"give one of sumo.route, sumo.edges and sumo.from_edge, not "
+                         f"{' and '.join('sumo.' + w for w in ways)}", file=file,
+                         field=f"sumo.{ways[1]}")
+    if (s.from_edge is None) != (s.to_edge is None):
+        raise InputError("sumo.from_edge and sumo.to_edge go together", file=file,
+                         field="sumo.to_edge" if s.to_edge is None else "sumo.from_edge")
+    if s.via_edges and s.from_edge is None:
+        raise InputError("sumo.via_edges needs sumo.from_edge and sumo.to_edge", file=file,
+                         field="sumo.via_edges")
     if s.sumocfg is not None:
         sumocfg = Path(s.sumocfg)
         if not sumocfg.is_absolute():
             sumocfg = base / sumocfg
-        if s.route is None and s.edges is None:
-            raise InputError("a user network (sumo.sumocfg) needs sumo.route or sumo.edges",
-                             file=file, field="sumo.route")
-        route, edges = s.route, s.edges
-        lane = s.lane if s.lane is not None else 0
+        if not ways:
+            raise InputError("a user network (sumo.sumocfg) needs sumo.route, sumo.edges or "
+                             "sumo.from_edge and sumo.to_edge", file=file, field="sumo.route")
+        route, edges, from_edge = s.route, s.edges, s.from_edge
+        lane = s.lane
         depart = s.depart_pos_m
     else:
         try:
-            sc = load_scenario(s.scenario, near=base)
+            sc = load_scenario(_scenario_ref(s.scenario, base), near=base)
         except InputError as exc:
             raise InputError(str(exc), file=file, field=None) from None
         sumocfg = sc.sumocfg
         scenario_file = sc.directory / "scenario.toml"
-        route, edges = (s.route, s.edges) if (s.route or s.edges) else (sc.route, sc.edges)
+        route, edges, from_edge = ((s.route, s.edges, s.from_edge) if ways
+                                   else (sc.route, sc.edges, None))
         lane = s.lane if s.lane is not None else sc.lane
         depart = s.depart_pos_m if s.depart_pos_m is not None else sc.depart_pos_m
         warmup = sc.warmup_s
-    if route is not None and edges is not None:
-        raise InputError("give sumo.route or sumo.edges, not both", file=file,
-                         field="sumo.edges")
+        background = sc.background_traffic
+    if s.warmup_s is not None:
+        if s.warmup_s < 0:
+            raise InputError(f"{s.warmup_s!r} is not allowed; must be >= 0 (seconds of SUMO "
+                             "time before the platoon departs)", file=file,
+                             field="sumo.warmup_s")
+        warmup = s.warmup_s
+    if s.background_traffic is not None:
+        background = s.background_traffic
     x0, v0 = initial_state(exp)
     lengths = np.asarray(exp.platoon.length_m, float)
     if depart is None:  # the whole platoon starts on the route, its last member at 0
@@ -65,7 +111,7 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             sumocfg=sumocfg,
             route_id=route,
             route_edges=tuple(edges) if edges is not None else None,
-            lane=int(lane),
+            lane=None if lane is None else int(lane),
             lengths_m=lengths,
             min_gap_m=exp.platoon.min_gap_m,
             accel_max_mps2=np.asarray(exp.platoon.accel_max_mps2, float),
@@ -85,6 +131,14 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             leader_mode="traffic" if exp.leader.profile == "traffic" else "commanded",
             vehicle_ids=tuple(exp.platoon.ids) if exp.platoon.ids else None,
             warmup_s=warmup,
+            from_edge=from_edge,
+            to_edge=s.to_edge if from_edge is not None else None,
+            via_edges=tuple(s.via_edges) if from_edge is not None else (),
+            lane_overrides=dict(s.lanes) if s.lanes else None,
+            background_traffic=background,
+            vtype_attrs=dict(s.vtype) if s.vtype else None,
+            leader_vtype_attrs=dict(s.leader_vtype) if s.leader_vtype else None,
+            log_file=out / "sumo.log" if out is not None else None,
             fcd_output=out / "fcd.xml" if (s.fcd_output and out) else None,
             emission_output=out / "emissions.xml" if (s.emission_output and out) else None,
             log_emissions=s.log_emissions,
