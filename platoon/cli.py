@@ -104,15 +104,26 @@ def _cmd_run(args) -> int:
 
 
 def _summary(res) -> None:
-    from platoon.analysis import summary_row
+    from platoon.analysis import run_outcome, summary_row
 
     row = summary_row(res.metrics)
-    print(f"{res.path}: status {res.status}")
+    outcome = run_outcome(res.metrics, _config_of(res.path), res.events)
+    print(f"{res.path}: status {res.status}. {outcome['text']}"
+          + ("" if outcome["complete"] else " (the figures below are partial)"))
     for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
         if row.get(key) is not None:
             print(f"  {key}: {row[key]}")
     if (res.path / "report.html").exists():
         print(f"  report: {res.path / 'report.html'}")
+
+
+def _config_of(run_dir: Path) -> dict:
+    from platoon.schema import read_toml
+
+    try:
+        return read_toml(run_dir / "config.toml")
+    except InputError:
+        return {}
 
 
 def _cmd_compare(args) -> int:

@@ -34,6 +34,7 @@ from platoon.analysis import (
     read_steps,
     run_metrics,
     run_metrics_from_parquet,
+    run_outcome,
     summary_row,
 )
 from platoon.errors import InputError
@@ -143,6 +144,7 @@ def _metrics_of(run: Run) -> dict[str, Any]:
         for key in ("status", "wall_time_s", "platoon_version", "sumo_version"):
             if run.metrics.get(key) is not None:
                 metrics[key] = run.metrics[key]
+    metrics["outcome"] = run_outcome(metrics, run.config, run.events)
     return metrics
 
 
@@ -416,7 +418,19 @@ def _run_headline(label: str, metrics: dict[str, Any]) -> str:
     else:
         trend = f"grows {_growth_text(metrics).replace('polynomial', 'polynomially', 1)}"
         trend = trend.replace("geometric", "geometrically", 1) + " along the platoon"
-    return f"{label}: {verdict}; the peak spacing error {trend}{ratio}.{_unsettled_text(metrics)}"
+    sentence = f"{label}: {verdict}; the peak spacing error {trend}{ratio}."
+    return f"{_outcome_prefix(metrics)}{sentence}{_unsettled_text(metrics)}"
+
+
+def _outcome_prefix(metrics: dict[str, Any], label: str = "") -> str:
+    """What ended the run and when, first; a verdict from a run cut short is partial."""
+    out = metrics.get("outcome")
+    if not out:
+        return ""
+    if out["complete"]:
+        return f"{label + ': ' if label else ''}{out['text']} "
+    return (f"{label + ': ' if label else ''}{out['text']} Partial verdict, from the first "
+            f"{out['ended_s']:.4g} s only: ")
 
 
 def _unsettled_text(metrics: dict[str, Any], label: str = "") -> str:
@@ -492,6 +506,11 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     }
     clauses = [f"{phrases[k]} {' and '.join(v)}" for k, v in groups.items()]
     sentence = "Spacing errors " + "; ".join(clauses) + "."
+    early = [f"{lab}: {m['outcome']['text']}" for lab, m in items
+             if m.get("outcome") and not m["outcome"]["complete"]]
+    if early:  # what ended a run comes before any verdict; those verdicts are partial
+        sentence = ("Runs cut short (their verdicts below are partial): " + " ".join(early)
+                    + " " + sentence)
     if not groups.keys() & {"flat", "unsettled", "indeterminate"}:
         sentence = "No controller keeps spacing errors from growing down the platoon. " + sentence
     collided = [lab for lab, m in items if m["safety"]["collisions"]]
