@@ -1,4 +1,4 @@
-"""Command line: ``platoon run | compare | sweep | report | paper``.
+"""Command line: ``platoon run | compare | sweep | check | report | paper``.
 
 Every bad input ends in one message naming the file, field, value and what is allowed, and
 exit status 2 — never a traceback.
@@ -43,6 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
     common(p)
+
+    p = sub.add_parser("check", help="validate an experiment against its network, print "
+                       "the route, the insertion and the traffic it meets")
+    p.add_argument("experiment", type=Path, help="experiment TOML file")
+    p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
     p.add_argument("dirs", type=Path, nargs="+")
@@ -138,6 +143,14 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_check(args) -> int:
+    from platoon.check import check_experiment
+
+    over = {"plant": args.plant} if args.plant else None
+    print("\n".join(check_experiment(args.experiment, over).lines))
+    return 0
+
+
 def _cmd_report(args) -> int:
     from platoon.report import build_reports
 
@@ -171,6 +184,7 @@ def _cmd_sweep(args) -> int:
 COMMANDS = {
     "run": _cmd_run,
     "compare": _cmd_compare,
+    "check": _cmd_check,
     "report": _cmd_report,
     "paper": _cmd_paper,
     "sweep": _cmd_sweep,

@@ -63,6 +63,8 @@ class Road:
         Where the route came from (for messages and ``platoon check``).
     options : dict
         The resolved configuration, option name to value.
+    signals : list of (float, str)
+        Traffic lights met along the path: stop-line route position and signal id.
     """
 
     edges: list[str]
@@ -76,6 +78,8 @@ class Road:
     net_file: Path | None = None
     source: str = ""
     options: dict[str, str] = field(default_factory=dict)
+    #: (route position of the stop line [m], traffic light id) of every signal on the path
+    signals: list[tuple[float, str]] = field(default_factory=list)
 
 
 def resolve_config(sumocfg: Path, workdir: Path, timeout_s: float = 60.0) -> dict[str, str]:
@@ -344,6 +348,7 @@ def build_road(net, edges: Sequence[str], lanes: Sequence[int], vclass: str = DE
     lane_len = [first.getLength()]
     offsets = [0.0]
     path = [(0.0, lane_len[0], first.getID())]
+    signals: list[tuple[float, str]] = []
     for k in range(len(edges) - 1):
         conn = [c for c in _connections(net, edges[k], lanes[k], edges[k + 1], vclass)
                 if c.getToLane().getIndex() == lanes[k + 1]][0]
@@ -358,10 +363,12 @@ def build_road(net, edges: Sequence[str], lanes: Sequence[int], vclass: str = DE
             seg += internal.getLength()
             nexts = [c for c in internal.getOutgoing() if c.getViaLaneID()]
             via = nexts[0].getViaLaneID() if nexts else ""
+        if conn.getTLSID():
+            signals.append((end, conn.getTLSID()))
         offsets.append(end + seg)
         to = conn.getToLane()
         lane_len.append(to.getLength())
         path.append((offsets[-1], offsets[-1] + lane_len[-1], to.getID()))
     return Road(edges=edges, lanes=list(lanes), lane_lengths=lane_len,
                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
-                path_lanes=path, **extra)
+                path_lanes=path, signals=signals, **extra)

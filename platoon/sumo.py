@@ -809,8 +809,9 @@ class SumoPlant(Plant):
             raise InputError(f"no such SUMO configuration: {s.sumocfg}", field="sumocfg",
                              file=str(s.scenario_file) if s.scenario_file else None)
         self._tmp = Path(tempfile.mkdtemp(prefix="platoon-sumo-"))
-        if s.log_file is not None:
-            self._console = _Console(s.log_file)
+        # SUMO's own output never reaches the terminal: the run's sumo.log, else a
+        # temporary log (deleted at close; errors quote SUMO's messages either way)
+        self._console = _Console(s.log_file or self._tmp / "sumo.log")
         self._start_edge: list[tuple[str, int, float]] = []
         try:
             try:
@@ -1183,6 +1184,42 @@ class SumoPlant(Plant):
                             f"{snap.speed_mps[i]:.4f} m/s (speed mode {s.speed_mode})")
         self._override = over
         self._override_any = bool(over.any())
+
+    def start_places(self) -> list[tuple[str, int, float]]:
+        """Where each member was inserted: (edge, lane index, position on the lane [m])."""
+        return list(self._start_edge)
+
+    def traffic(self) -> dict[str, object]:
+        """The other traffic now (``platoon check`` calls it right after :meth:`start`).
+
+        Returns
+        -------
+        dict
+            ``sumo_time_s``; ``others_total`` (vehicles in the simulation besides the
+            members); ``others_on_route`` and ``mean_speed_on_route_mps`` (those on the
+            route's edges, NaN speed when none); ``ahead_on_path`` (on the platoon's lanes
+            ahead of the leader, within the route); ``pending`` (vehicles loaded or still to
+            depart, SUMO's ``getMinExpectedNumber`` less those running).
+        """
+        import libsumo
+
+        veh, edge, sim = libsumo.vehicle, libsumo.edge, libsumo.simulation
+        route_edges = list(dict.fromkeys(self.road.edges))
+        ids = [v for e in route_edges for v in edge.getLastStepVehicleIDs(e)
+               if v not in self._members]
+        speeds = [veh.getSpeed(v) for v in ids]
+        lead = float(self._x[0])
+        ahead = 0
+        for start, _end, lane in self.road.path_lanes:
+            for v in libsumo.lane.getLastStepVehicleIDs(lane):
+                if v not in self._members and start + veh.getLanePosition(v) > lead:
+                    ahead += 1
+        running = veh.getIDCount()
+        return {"sumo_time_s": float(sim.getTime()), "others_total": running - self.n,
+                "others_on_route": len(ids),
+                "mean_speed_on_route_mps": float(np.mean(speeds)) if speeds else float("nan"),
+                "ahead_on_path": ahead,
+                "pending": max(0, int(sim.getMinExpectedNumber()) - running)}
 
     def sumo_version(self) -> tuple[int, str] | None:
         """What ``libsumo.start`` returned for this plant (record it with the run)."""
