@@ -31,6 +31,7 @@ class CheckResult:
     lines: list[str] = field(default_factory=list)
     route_edges: list[str] = field(default_factory=list)
     route_lanes: list[int] = field(default_factory=list)
+    exit_lanes: list[int] = field(default_factory=list)
     route_length_m: float = 0.0
     starts: list[tuple[str, int, float]] = field(default_factory=list)
     traffic: dict[str, object] = field(default_factory=dict)
@@ -74,6 +75,7 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
         snap = plant.start()
         road = plant.road
         res.route_edges, res.route_lanes = list(road.edges), list(road.lanes)
+        res.exit_lanes = list(road.exit_lanes)
         res.route_length_m = float(road.length_m)
         res.starts = plant.start_places()
         res.traffic = plant.traffic()
@@ -86,7 +88,10 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
             out.append(f"  ... {len(road.edges) - MAX_EDGES_SHOWN + 1} edges more ...")
             continue
         e, lane = road.edges[k], road.lanes[k]
-        out.append(f"  {road.offsets[k]:9.1f} m  edge {e}  lane {lane}  "
+        change = ""
+        if road.exit_lanes and road.exit_lanes[k] != lane:
+            change = f" -> {road.exit_lanes[k]} (the platoon changes lanes here, as a unit)"
+        out.append(f"  {road.offsets[k]:9.1f} m  edge {e}  lane {lane}{change}  "
                    f"({road.lane_lengths[k]:.1f} m)")
     if road.signals:
         out.append("  traffic lights: " + ", ".join(f"{tls} at {x:.1f} m"

@@ -12,10 +12,10 @@
   routed as above), or from an explicit edge list.
 * The lanes: on every edge the lanes the platoon's vehicle class may use; backwards from the
   last edge, the lanes from which the rest of the route can be driven without changing
-  lanes (:func:`choose_lanes`). The first lane is the requested ``lane`` when it is one of
-  them, else the rightmost one; per-edge overrides pin a lane on an edge. A route that no lane
-  sequence can drive without a lane change is refused, naming the edge pair and the lanes
-  that do connect there.
+  lanes (:func:`choose_lanes`). The first lane is the requested ``lane``, else the rightmost
+  of them; per-edge overrides pin a lane on an edge. Where no lane sequence avoids a lane
+  change, the platoon changes lanes as a unit on the edge where it must; two consecutive
+  edges that no lane connects are refused, naming the pair and the lanes that connect.
 """
 
 from __future__ import annotations
@@ -65,6 +65,8 @@ class Road:
         The resolved configuration, option name to value.
     signals : list of (float, str)
         Traffic lights met along the path: stop-line route position and signal id.
+    exit_lanes, lane_changes
+        The lane left from on each edge, and the lane changes (edge index, from, to).
     """
 
     edges: list[str]
@@ -80,6 +82,10 @@ class Road:
     options: dict[str, str] = field(default_factory=dict)
     #: (route position of the stop line [m], traffic light id) of every signal on the path
     signals: list[tuple[float, str]] = field(default_factory=list)
+    #: lane index on each edge when leaving it (differs from ``lanes`` where lanes change)
+    exit_lanes: list[int] = field(default_factory=list)
+    #: (edge index, from lane, to lane) of every lane change the platoon makes as a unit
+    lane_changes: list[tuple[int, int, int]] = field(default_factory=list)
 
 
 def resolve_config(sumocfg: Path, workdir: Path, timeout_s: float = 60.0) -> dict[str, str]:
@@ -272,20 +278,32 @@ def _connections(net, here: str, lane: int, nxt: str, vclass: str) -> list:
 
 def choose_lanes(net, edges: Sequence[str], lane: int | None = None,
                  overrides: Mapping[str, int] | None = None, vclass: str = DEFAULT_VCLASS,
-                 where: str | None = None) -> list[int]:
-    """A lane on every route edge such that the platoon drives the route without changing lanes.
+                 where: str | None = None) -> tuple[list[int], list[int]]:
+    """The lane on which the platoon enters and leaves every route edge.
 
     Backwards from the last edge, ``ok[k]`` holds the lanes of edge ``k`` (allowed for
-    ``vclass``, equal to the override where one is given) from which a connection leads to a
-    lane of ``ok[k + 1]``. The first lane is ``lane`` (must be in ``ok[0]``) or, when not
-    given, the rightmost lane of ``ok[0]`` (SUMO's ``departLane="first"``). Then every next
-    lane follows the connection taken: straight (``dir="s"``) first, then the lowest index.
+    ``vclass``; the override where one is given) from which a connection leads to a lane of
+    ``ok[k + 1]``: the rest of the route is driven from them without a lane change. Where no
+    lane of edge ``k`` connects to ``ok[k + 1]`` but some connect to other lanes of edge
+    ``k + 1``, the platoon must change lanes on edge ``k + 1``: it enters on any of its lanes
+    and changes, as a unit, to one of ``ok[k + 1]`` (:class:`platoon.sumo.SumoPlant` does
+    it). The first lane is ``lane`` (a lane change on the first edge when it is not in
+    ``ok[0]``) or the rightmost lane of ``ok[0]`` (SUMO's ``departLane="first"``). Every
+    next lane follows the connection taken: straight (``dir="s"``) first, then the lowest
+    index; a change goes to the lane of ``ok[k]`` nearest to the one entered on.
+
+    Returns
+    -------
+    entry, exit : list of int
+        Lane index on each edge when entering it and when leaving it (they differ where the
+        platoon changes lanes).
 
     Raises
     ------
     InputError
-        A lane out of range or not allowed for ``vclass``, or no lane sequence without a lane
-        change: the message names the edge pair and the lanes that connect there.
+        A lane out of range or not allowed for ``vclass``, or a pair of consecutive edges
+        that no lane connects (even with a lane change): the message names the edge pair and
+        the lanes that connect there.
     """
     overrides = dict(overrides or {})
     for e in overrides:
@@ -296,8 +314,11 @@ def choose_lanes(net, edges: Sequence[str], lane: int | None = None,
     if lane is not None and lane >= n_lanes:
         raise InputError(f"lane {lane} is out of range: edge {edges[0]!r} has {n_lanes} "
                          f"lane(s), indices 0..{n_lanes - 1}", file=where, field="lane")
-    ok: list[list[int]] = [[] for _ in edges]
-    for k in range(len(edges) - 1, -1, -1):
+    m = len(edges)
+    ok: list[list[int]] = [[] for _ in edges]      # leave edge k on one of these
+    usable: list[list[int]] = [[] for _ in edges]  # every lane of edge k the platoon may use
+    enter: list[set[int]] = [set() for _ in edges]  # lanes of k+1 to enter on, from edge k
+    for k in range(m - 1, -1, -1):
         cand = _allowed_lanes(net, edges[k], vclass)
         if edges[k] in overrides:
             pin = overrides[edges[k]]
@@ -309,48 +330,70 @@ def choose_lanes(net, edges: Sequence[str], lane: int | None = None,
         if not cand:
             raise InputError(f"edge {edges[k]!r} has no lane open to vehicle class {vclass!r}",
                              file=where, field="route")
-        if k < len(edges) - 1:
-            nxt = set(ok[k + 1])
-            cand = [lane_k for lane_k in cand if any(
-                c.getToLane().getIndex() in nxt
-                for c in _connections(net, edges[k], lane_k, edges[k + 1], vclass))]
-            if not cand:
-                pairs = [f"{lk}->{c.getToLane().getIndex()}"
-                         for lk in range(len(net.getEdge(edges[k]).getLanes()))
-                         for c in _connections(net, edges[k], lk, edges[k + 1], vclass)]
-                raise InputError(
-                    f"no lane of edge {edges[k]!r} leads to edge {edges[k + 1]!r} on a lane "
-                    f"that continues along the route (lanes {sorted(nxt)} of "
-                    f"{edges[k + 1]!r}) without a lane change; lanes that connect "
-                    f"{edges[k]!r} -> {edges[k + 1]!r}: {', '.join(pairs) or 'none'}",
-                    file=where, field="route")
-        ok[k] = cand
-    if lane is not None and lane not in ok[0]:
-        raise InputError(
-            f"lane {lane} of edge {edges[0]!r} cannot drive the route without a lane change; "
-            f"lanes that can: {ok[0]} (leave lane out to choose automatically)",
-            file=where, field="lane")
-    chosen = [lane if lane is not None else ok[0][0]]
-    for k in range(len(edges) - 1):
-        nxt = set(ok[k + 1])
-        conns = [c for c in _connections(net, edges[k], chosen[-1], edges[k + 1], vclass)
-                 if c.getToLane().getIndex() in nxt]
-        conns.sort(key=lambda c: (c.getDirection() != "s", c.getToLane().getIndex()))
-        chosen.append(conns[0].getToLane().getIndex())
-    return chosen
+        usable[k] = cand
+        if k == m - 1:
+            ok[k] = cand
+            continue
+        for target in (set(ok[k + 1]), set(usable[k + 1])):  # no lane change first
+            ok[k] = [lk for lk in cand if any(
+                c.getToLane().getIndex() in target
+                for c in _connections(net, edges[k], lk, edges[k + 1], vclass))]
+            if ok[k]:
+                enter[k] = target
+                break
+        if not ok[k]:
+            pairs = [f"{lk}->{c.getToLane().getIndex()}"
+                     for lk in range(len(net.getEdge(edges[k]).getLanes()))
+                     for c in _connections(net, edges[k], lk, edges[k + 1], vclass)]
+            raise InputError(
+                f"no lane of edge {edges[k]!r} open to {vclass!r} leads to a lane of edge "
+                f"{edges[k + 1]!r} the platoon may use ({usable[k + 1]}); lanes that connect "
+                f"{edges[k]!r} -> {edges[k + 1]!r}: {', '.join(pairs) or 'none'}",
+                file=where, field="route")
+    if lane is not None and lane not in _allowed_lanes(net, edges[0], vclass):
+        raise InputError(f"lane {lane} of edge {edges[0]!r} is not open to vehicle class "
+                         f"{vclass!r} (open: {_allowed_lanes(net, edges[0], vclass)})",
+                         file=where, field="lane")
+    entry = [lane if lane is not None else ok[0][0]]
+    exit_: list[int] = []
+    for k in range(m):
+        here = entry[-1]
+        exit_.append(here if here in ok[k] else min(ok[k], key=lambda lk: (abs(lk - here), lk)))
+        if k == m - 1:
+            break
+        conns = [c for c in _connections(net, edges[k], exit_[-1], edges[k + 1], vclass)
+                 if c.getToLane().getIndex() in enter[k]]
+        conns.sort(key=lambda c: (c.getToLane().getIndex() not in ok[k + 1],
+                                  c.getDirection() != "s", c.getToLane().getIndex()))
+        entry.append(conns[0].getToLane().getIndex())
+    return entry, exit_
 
 
-def build_road(net, edges: Sequence[str], lanes: Sequence[int], vclass: str = DEFAULT_VCLASS,
+def build_road(net, edges: Sequence[str], lanes: Sequence[int],
+               exit_lanes: Sequence[int] | None = None, vclass: str = DEFAULT_VCLASS,
                **extra: object) -> Road:
-    """Offsets and the path's lanes (junction-internal chains included) of a lane sequence."""
+    """Offsets and the path's lanes (junction-internal chains included) of a lane sequence.
+
+    ``lanes`` are the lanes entered on, ``exit_lanes`` (default: the same) those left from;
+    where they differ, both lanes of that edge are on the path."""
     edges = list(edges)
+    exits = list(exit_lanes) if exit_lanes is not None else list(lanes)
     first = net.getEdge(edges[0]).getLanes()[lanes[0]]
     lane_len = [first.getLength()]
     offsets = [0.0]
     path = [(0.0, lane_len[0], first.getID())]
     signals: list[tuple[float, str]] = []
+    changes: list[tuple[int, int, int]] = []
+
+    def changed(k: int) -> None:
+        if exits[k] != lanes[k]:
+            changes.append((k, lanes[k], exits[k]))
+            other = net.getEdge(edges[k]).getLanes()[exits[k]]
+            path.append((offsets[k], offsets[k] + other.getLength(), other.getID()))
+
     for k in range(len(edges) - 1):
-        conn = [c for c in _connections(net, edges[k], lanes[k], edges[k + 1], vclass)
+        changed(k)
+        conn = [c for c in _connections(net, edges[k], exits[k], edges[k + 1], vclass)
                 if c.getToLane().getIndex() == lanes[k + 1]][0]
         end = offsets[-1] + lane_len[-1]
         seg = 0.0
@@ -369,6 +412,9 @@ def build_road(net, edges: Sequence[str], lanes: Sequence[int], vclass: str = DE
         to = conn.getToLane()
         lane_len.append(to.getLength())
         path.append((offsets[-1], offsets[-1] + lane_len[-1], to.getID()))
+    changed(len(edges) - 1)
+    path.sort()
     return Road(edges=edges, lanes=list(lanes), lane_lengths=lane_len,
                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
-                path_lanes=path, signals=signals, **extra)
+                path_lanes=path, signals=signals, exit_lanes=exits, lane_changes=changes,
+                **extra)

@@ -78,8 +78,9 @@ Events (``self.events``)
 (``getEmergencyStoppingVehiclesIDList`` or a realised deceleration beyond ``decel_max``),
 ``speed-override`` (SUMO's speed differs from the commanded one by more than
 :data:`SPEED_OVERRIDE_TOL_MPS`, e.g. speed mode 31 clipping), ``cut-in`` (``getLeader`` of a
-member is an outsider instead of its predecessor). Episodic kinds are reported when they
-start, not every step. After control ended ``advance`` keeps returning ``None``.
+member is an outsider instead of its predecessor), ``lane-change`` (a lane change the route
+needs, made as a unit: :meth:`SumoPlant._change_lanes`). Episodic kinds are reported when
+they start, not every step. After control ended ``advance`` keeps returning ``None``.
 """
 
 from __future__ import annotations
@@ -134,6 +135,11 @@ SUMO_INVALID = -1073741824.0
 INSERTION_TIMEOUT_S = 10.0
 #: |v_SUMO - v_commanded| above which a speed override is reported [m/s].
 SPEED_OVERRIDE_TOL_MPS = 1e-6
+#: A route's lane change starts at the latest when the leader is this close to the end of
+#: the edge where it must be made [m] (half the edge on shorter edges).
+LANE_CHANGE_RESERVE_M = 30.0
+#: Duration of a ``changeLane`` request [s] (renewed until SUMO reports the new lane).
+LANE_CHANGE_HOLD_S = 1.0
 #: Default SUMO emergency deceleration; a vType's emergencyDecel is at least its decel.
 DEFAULT_EMERGENCY_DECEL_MPS2 = 9.0
 #: extra_args that would break the plant's invariants.
@@ -514,8 +520,8 @@ def _read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
         if not net.hasEdge(e) or net.getEdge(e).getFunction() == "internal":
             raise InputError(f"unknown edge {e!r}: not in the network {nets[0]}", file=where,
                              field="route" if setup.route_id else "edges")
-    lanes = rd.choose_lanes(net, edges, setup.lane, setup.lane_overrides, vclass, where)
-    return rd.build_road(net, edges, lanes, vclass,
+    lanes, exits = rd.choose_lanes(net, edges, setup.lane, setup.lane_overrides, vclass, where)
+    return rd.build_road(net, edges, lanes, exits, vclass,
                          additional_files=rd._file_list(options, "additional-files"),
                          route_files=routes, net_file=nets[0], source=source, options=options)
 
@@ -644,6 +650,7 @@ class SumoPlant(Plant):
         self._index = {v: i for i, v in enumerate(self.ids)}
         self._members = frozenset(self.ids)
         self._fast: _StepAPI | None = None
+        self._lane_todo: list[dict] = []
         self._lane_starts: list[float] | None = None
         self._lane_ends: list[float] = []
         self._lane_window: dict[tuple[int, int], list[str]] = {}
@@ -826,6 +833,11 @@ class SumoPlant(Plant):
                         raise InputError(f"{exc}\nSUMO said:\n{said}") from None
                 raise
             self.road = road
+            self._lane_todo = [
+                {"k": k, "from": a, "to": b, "start": float(road.offsets[k]),
+                 "end": float(road.offsets[k] + road.lane_lengths[k]), "started": False,
+                 "pending": s.initial_positions_m < road.offsets[k] + road.lane_lengths[k]}
+                for k, a, b in road.lane_changes]
             if s.initial_positions_m[0] >= road.length_m:
                 raise InputError(
                     f"leader position {s.initial_positions_m[0]} m is beyond the end of the "
@@ -1118,7 +1130,38 @@ class SumoPlant(Plant):
         if snap is None:
             return None
         self._check_speeds(libsumo, snap)
+        if self._lane_todo:
+            self._change_lanes(libsumo, snap.position_m)
         return snap
+
+    def _change_lanes(self, libsumo: object, x: np.ndarray) -> None:
+        """Lane changes the route needs (:attr:`platoon.road.Road.lane_changes`), as a unit.
+
+        On an edge where the platoon must change lanes, every member still to change does so
+        at the same step once all of them are on that edge, or once the leader is within
+        :data:`LANE_CHANGE_RESERVE_M` of the edge's end; members that reach the edge later
+        change on entering it. A request is repeated until SUMO reports the member on its
+        new lane (``changeLane`` with the plant's lane-change mode)."""
+        veh = libsumo.vehicle
+        for todo in self._lane_todo:
+            k, to, start, end, pending = todo["k"], todo["to"], todo["start"], todo["end"], \
+                todo["pending"]
+            on = pending & (x >= start) & (x < end)
+            if not todo["started"]:
+                reserve = min(LANE_CHANGE_RESERVE_M, 0.5 * (end - start))
+                todo["started"] = bool(on[pending].all() or (pending[0] and x[0] >= end - reserve)
+                                       or not pending[0])
+            if not todo["started"]:
+                continue
+            for i in np.flatnonzero(on):
+                vid = self.ids[i]
+                if veh.getLaneIndex(vid) == to:
+                    pending[i] = False
+                    self._event("lane-change", vid, detail=f"edge {self.road.edges[k]} lane "
+                                f"{todo['from']} -> {to} at x = {x[i]:.2f} m")
+                else:
+                    veh.changeLane(vid, to, LANE_CHANGE_HOLD_S)
+        self._lane_todo = [t for t in self._lane_todo if t["pending"].any()]
 
     def _step_events(self, libsumo: object) -> None:
         sim = libsumo.simulation

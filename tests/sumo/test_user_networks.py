@@ -156,12 +156,33 @@ def test_a_left_turn_takes_the_left_lane_automatically(grid, tmp_path):
     assert x[-1] > 200.0  # the last member turned too
 
 
-def test_a_pinned_lane_that_cannot_turn_is_refused_naming_the_lanes(grid, tmp_path, capsys):
+def test_where_no_lane_avoids_a_change_the_platoon_changes_lanes_as_a_unit(grid, tmp_path):
+    """A right turn onto A1B1 lands on lane 0 only, the left turn off it leaves from lane 1
+    only: no lane sequence drives A0A1 A1B1 B1B2 without a lane change (before: refused).
+    The platoon changes lanes on A1B1, all members in the same step; x stays continuous."""
+    d = exp_dict({"sumocfg": str(grid), "edges": ["A0A1", "A1B1", "B1B2"],
+                  "depart_pos_m": 100.0}, duration_s=45.0, leader={"speed_mps": 8.0},
+                 initial={"speed_mps": 8.0})
+    res = check_experiment(write(tmp_path / "lc.toml", d))
+    assert res.route_lanes == [0, 0, 1] and res.exit_lanes == [0, 1, 1]
+    assert any("lane 0 -> 1 (the platoon changes lanes here" in line for line in res.lines)
+    run = simulate(experiment_from_dict(d), tmp_path / "run")
+    assert run.status == "ok"
+    changes = run.events.query("kind == 'lane-change'")
+    assert sorted(changes.vehicle) == [f"platoon.{i}" for i in range(4)]
+    assert changes.time_s.nunique() == 1  # as a unit
+    assert not {"teleport", "collision", "member-lost"} & set(run.events.kind)
+    traj = run.trajectories
+    assert traj.query("vehicle == 3").position_m.max() > 390.8  # all on B1B2, after the turn
+    np.testing.assert_allclose(traj.query("vehicle > 0").gap_m, 8.0, atol=1e-6)
+
+
+def test_a_pinned_lane_changes_where_it_must_or_is_refused_naming_the_lanes(grid, tmp_path,
+                                                                           capsys):
     d = exp_dict({"sumocfg": str(grid), "from_edge": "A0B0", "to_edge": "B0B1", "lane": 0,
                   "depart_pos_m": 100.0})
-    assert main(["check", str(write(tmp_path / "g.toml", d))]) == 2
-    err = capsys.readouterr().err
-    assert "lane 0 of edge 'A0B0' cannot drive the route" in err and "[1]" in err
+    res = check_experiment(write(tmp_path / "g.toml", d))  # lane 0 cannot turn left
+    assert res.route_lanes == [0, 1] and res.exit_lanes == [1, 1]
     d["sumo"] = {"sumocfg": str(grid), "edges": ["A0B0", "B0B1"], "lanes": {"B0B1": 0},
                  "depart_pos_m": 100.0}
     assert main(["check", str(write(tmp_path / "g2.toml", d))]) == 2
