@@ -884,6 +884,11 @@ class SumoPlant(Plant):
                     self._event("insertion", vid, detail=f"edge {edge} lane {lane} pos {pos:.3f}"
                                 f" m at SUMO time {sim.getTime():.3f} s")
         except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            if "Departure speed" in str(exc):  # SUMO refuses the member's own input
+                raise InputError(
+                    f"{s.initial_speeds_mps.tolist()!r}: SUMO refused to insert the platoon: "
+                    f"{exc} (start at most at the lane's speed limit)",
+                    field="initial_speeds_mps", file=str(s.scenario_file or s.sumocfg)) from None
             raise SimulationError(f"SUMO failed while inserting the platoon: {exc}"
                                   + self._messages_suffix()) from None
         self._t0 = float(sim.getTime())

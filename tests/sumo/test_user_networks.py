@@ -241,7 +241,8 @@ def test_traffic_leader_vtype_reaches_sumo(tmp_path, capsys):
     from platoon.sumo import SumoPlant
     from platoon.sumo_setup import sumo_setup
 
-    d = exp_dict({"scenario": "merge", "vtype": {"tau": 1.2},
+    d = exp_dict({"sumocfg": str(game("A10KW")), "route": "veh_mw1", "depart_pos_m": 60.0,
+                  "vtype": {"tau": 1.2},
                   "leader_vtype": {"carFollowModel": "Krauss", "sigma": 0.0, "tau": 1.5}},
                  leader={"profile": "traffic"})
     with SumoPlant(sumo_setup(experiment_from_dict(d))) as plant:
@@ -291,26 +292,35 @@ def test_check_takes_under_5_s_on_every_shipped_scenario(name, capsys):
     assert "route:" in out and "lane" in out and "platoon.0: x =" in out and "traffic:" in out
 
 
-def test_the_headline_says_what_ended_the_run_first(tmp_path):
+def test_the_headline_says_what_ended_the_run_first(grid, tmp_path):
     from platoon.report import write_run_report
 
-    cfg = str(REPO / "sumo_scenarios" / "highway" / "highway.sumocfg")
-    d = exp_dict({"sumocfg": cfg, "edges": ["h0"], "depart_pos_m": 3700.0}, duration_s=60.0,
-                 leader={"speed_mps": 10.0})
+    d = exp_dict({"sumocfg": str(grid), "edges": ["A0A1", "A1A2"], "depart_pos_m": 100.0},
+                 duration_s=60.0)  # 10 m/s, 283 m to the end of A1A2 (straight: green)
     run = simulate(experiment_from_dict(d), tmp_path / "arrived")
     assert run.status == "arrived"
     head = write_run_report(run.path).read_text().split("class='headline'>")[1]
-    assert head.startswith("Ended at 30 s of the 60 s horizon: platoon.0 arrived at the end of "
-                           "its route. Partial verdict, from the first 30 s only: ")
-    crash = exp_dict({"sumocfg": cfg, "edges": ["h0"], "depart_pos_m": 500.0},
+    t = float(run.events.query("kind == 'arrival'").time_s.iloc[0])
+    assert 20.0 < t < 40.0
+    assert head.startswith(f"Ended at {t:.4g} s of the 60 s horizon: platoon.0 arrived at the "
+                           f"end of its route. Partial verdict, from the first {t:.4g} s only: ")
+    crash = exp_dict({"sumocfg": str(grid), "edges": ["A0A1", "A1A2"], "depart_pos_m": 100.0},
                      platoon={"size": 3, "spacing_m": 2.0, "accel_max_mps2": 0.1,
                               "decel_max_mps2": 0.1},
-                     initial={"speeds_mps": [20.0, 26.0, 26.0]})
+                     initial={"speeds_mps": [8.0, 13.5, 13.5]})
     run = simulate(experiment_from_dict(crash), tmp_path / "crash")
     assert run.status == "collision"
     head = write_run_report(run.path).read_text().split("class='headline'>")[1]
     assert head.startswith("Ended at ") and "collision (platoon.1 and platoon.0)" in head
     assert head.index("collision") < head.index("string stable")
+
+
+def test_a_departure_speed_above_the_limit_is_bad_input(grid, tmp_path, capsys):
+    d = exp_dict({"sumocfg": str(grid), "edges": ["A0A1"], "depart_pos_m": 100.0},
+                 initial={"speed_mps": 20.0}, leader={"speed_mps": 20.0})  # limit 13.89 m/s
+    assert main(["run", str(write(tmp_path / "fast.toml", d)), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "initial_speeds_mps" in err and "Departure speed" in err and "Traceback" not in err
 
 
 def test_setup_refuses_two_ways_to_name_a_route():
