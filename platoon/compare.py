@@ -39,7 +39,11 @@ def compare(
                        quiet=quiet)
         run_dirs.append(res.path)
         if not quiet:
-            print(f"{p}: {res.status}")
+            from platoon.analysis import run_outcome
+            from platoon.config import to_dict
+
+            outcome = run_outcome(res.metrics, to_dict(exp), res.events)
+            print(f"{p}: {res.status}. {outcome['text']}")
     from platoon.report import write_comparison_report
 
     return write_comparison_report(run_dirs, out, labels=protocols, title=exp.name)
