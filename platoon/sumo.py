@@ -651,6 +651,7 @@ class SumoPlant(Plant):
         self._members = frozenset(self.ids)
         self._fast: _StepAPI | None = None
         self._lane_todo: list[dict] = []
+        self._begin_s = 0.0  # the configuration's <begin> (SUMO time at load)
         self._lane_starts: list[float] | None = None
         self._lane_ends: list[float] = []
         self._lane_window: dict[tuple[int, int], list[str]] = {}
@@ -689,7 +690,7 @@ class SumoPlant(Plant):
     def _write_additional(self, road: _Road) -> Path:
         s = self.setup
         lines = ["<additional>"]
-        depart = _fmt(s.warmup_s)
+        depart = _fmt(self._begin_s + s.warmup_s)
         for i, vid in enumerate(self.ids):
             x = float(s.initial_positions_m[i])
             k = int(np.searchsorted(road.offsets, x, side="right") - 1)
@@ -833,6 +834,13 @@ class SumoPlant(Plant):
                         raise InputError(f"{exc}\nSUMO said:\n{said}") from None
                 raise
             self.road = road
+            # a configuration's <begin> shifts SUMO's clock: the warm-up counts from there
+            from sumolib.miscutils import parseTime
+
+            try:
+                self._begin_s = float(parseTime(road.options.get("begin", "0")))
+            except (TypeError, ValueError):
+                self._begin_s = 0.0
             self._lane_todo = [
                 {"k": k, "from": a, "to": b, "start": float(road.offsets[k]),
                  "end": float(road.offsets[k] + road.lane_lengths[k]), "started": False,
@@ -857,7 +865,7 @@ class SumoPlant(Plant):
         sim, veh = libsumo.simulation, libsumo.vehicle
         eps = 1e-9
         try:
-            while sim.getTime() < s.warmup_s - s.step_s / 2:
+            while sim.getTime() < self._begin_s + s.warmup_s - s.step_s / 2:
                 sim.step()
             self._clear_footprint(libsumo)
             deadline = sim.getTime() + INSERTION_TIMEOUT_S

@@ -233,6 +233,16 @@ def test_warmup_and_background_traffic_on_a_user_sumocfg(tmp_path):
     assert alone.traffic["others_total"] == 0
 
 
+def test_the_warmup_counts_from_the_configurations_begin(grid, tmp_path):
+    cfg = tmp_path / "late.sumocfg"
+    cfg.write_text(f'<configuration><input><net-file value="{grid.parent / "net.net.xml"}"/>'
+                   '</input><time><begin value="100"/></time></configuration>')
+    d = exp_dict({"sumocfg": str(cfg), "edges": ["A0A1"], "depart_pos_m": 100.0,
+                  "warmup_s": 5.0})
+    res = check_experiment(write(tmp_path / "late.toml", d))
+    assert res.traffic["sumo_time_s"] == pytest.approx(105.1)
+
+
 def test_traffic_leader_vtype_reaches_sumo(tmp_path, capsys):
     """leader_vtype sets the traffic leader's car-following parameters (was: always
     default Krauss, sigma 0.5); vtype applies to every member."""
