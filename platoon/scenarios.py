@@ -370,12 +370,15 @@ def build_network(scenario_dir: str | os.PathLike, output: str | os.PathLike | N
     tool = "netgenerate" if cfg.suffix == ".netgcfg" else "netconvert"
     exe, env = _sumo_tool(tool)
     if output is None:
-        import xml.etree.ElementTree as ET
+        from sumolib.options import readOptions  # SUMO's own reader of its configurations
 
-        node = ET.parse(cfg).getroot().find("./output/output-file")
-        if node is None:
+        try:
+            values = {o.name: o.value for o in readOptions(str(cfg))}
+        except Exception as exc:  # noqa: BLE001 - the XML parser's error, reported as input
+            raise InputError(f"malformed build configuration: {exc}", file=str(cfg)) from None
+        if not values.get("output-file"):
             raise InputError("no <output><output-file> in the build configuration", file=str(cfg))
-        out = cfg.parent / node.get("value", "")
+        out = cfg.parent / values["output-file"]
     else:
         out = Path(output).resolve()
     cmd = [str(exe), "-c", cfg.name, "--output-file", str(out)]
