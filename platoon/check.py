@@ -58,6 +58,10 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
     """
     started = time.perf_counter()
     exp = load_experiment(path, overrides)
+    from platoon.control import build_protocol
+    from platoon.leader import leader_profile
+
+    build_protocol(exp, leader_profile(exp), str(path))  # the law's own checks, as a run does
     res = CheckResult(exp)
     out = res.lines
     out.append(f"{path}: {exp.name!r}, plant {exp.plant}, {exp.n} vehicles, "

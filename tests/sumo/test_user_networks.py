@@ -302,6 +302,14 @@ def test_check_takes_under_5_s_on_every_shipped_scenario(name, capsys):
     assert "route:" in out and "lane" in out and "platoon.0: x =" in out and "traffic:" in out
 
 
+def test_check_refuses_what_a_run_refuses_in_the_law_too(tmp_path, capsys):
+    d = exp_dict({"scenario": "highway"},
+                 controller={"L1": {"kind": "delayed", "delay_s": 0.2}})  # inner: not allowed
+    assert main(["check", str(write(tmp_path / "law.toml", d))]) == 2
+    err = capsys.readouterr().err
+    assert "L1" in err and "Traceback" not in err
+
+
 def test_the_headline_says_what_ended_the_run_first(grid, tmp_path):
     from platoon.report import write_run_report
 
