@@ -24,10 +24,14 @@ import subprocess
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from platoon.errors import InputError
+
+if TYPE_CHECKING:
+    from sumolib.net import Net
 
 __all__ = ["Road", "choose_lanes", "find_route", "read_net", "resolve_config", "route_between"]
 
@@ -122,7 +126,7 @@ def _file_list(options: Mapping[str, str], name: str) -> list[Path]:
     return [Path(v.strip()) for v in options.get(name, "").split(",") if v.strip()]
 
 
-def read_net(path: Path):
+def read_net(path: Path) -> Net:
     """The network, internal lanes included (:func:`sumolib.net.readNet`).
 
     Raises
@@ -165,7 +169,7 @@ def _xml_syntax_error(path: Path) -> str | None:
     return None
 
 
-def route_between(net, from_edge: str, to_edge: str, via: Sequence[str] = (),
+def route_between(net: Net, from_edge: str, to_edge: str, via: Sequence[str] = (),
                   vclass: str = DEFAULT_VCLASS, where: str | None = None,
                   field_name: str = "sumo.from_edge") -> list[str]:
     """The fastest route ``from_edge -> via... -> to_edge`` for ``vclass`` (sumolib's router,
@@ -204,8 +208,9 @@ def _repeat(edges: list[str], el, what: str, where: str | None) -> list[str]:
                          field="route") from None
 
 
-def find_route(net, route_files: Sequence[Path], route_id: str, vclass: str = DEFAULT_VCLASS,
-               where: str | None = None) -> tuple[list[str], str]:
+def find_route(net: Net, route_files: Sequence[Path], route_id: str,
+               vclass: str = DEFAULT_VCLASS, where: str | None = None
+               ) -> tuple[list[str], str]:
     """The edges of ``route_id`` wherever SUMO defines it, and where it was found.
 
     A top-level ``<route id=...>`` (also inside a ``<routeDistribution>``) wins; else the
@@ -266,17 +271,17 @@ def find_route(net, route_files: Sequence[Path], route_id: str, vclass: str = DE
                      f"that id in {names}", file=where, field="route")
 
 
-def _allowed_lanes(net, edge: str, vclass: str) -> list[int]:
+def _allowed_lanes(net: Net, edge: str, vclass: str) -> list[int]:
     return [k for k, lane in enumerate(net.getEdge(edge).getLanes()) if lane.allows(vclass)]
 
 
-def _connections(net, here: str, lane: int, nxt: str, vclass: str) -> list:
+def _connections(net: Net, here: str, lane: int, nxt: str, vclass: str) -> list:
     to_edge = net.getEdge(nxt)
     return [c for c in net.getEdge(here).getLanes()[lane].getOutgoing()
             if c.getTo() is to_edge and c.getToLane().allows(vclass)]
 
 
-def choose_lanes(net, edges: Sequence[str], lane: int | None = None,
+def choose_lanes(net: Net, edges: Sequence[str], lane: int | None = None,
                  overrides: Mapping[str, int] | None = None, vclass: str = DEFAULT_VCLASS,
                  where: str | None = None) -> tuple[list[int], list[int]]:
     """The lane on which the platoon enters and leaves every route edge.
@@ -369,7 +374,7 @@ def choose_lanes(net, edges: Sequence[str], lane: int | None = None,
     return entry, exit_
 
 
-def build_road(net, edges: Sequence[str], lanes: Sequence[int],
+def build_road(net: Net, edges: Sequence[str], lanes: Sequence[int],
                exit_lanes: Sequence[int] | None = None, vclass: str = DEFAULT_VCLASS,
                **extra: object) -> Road:
     """Offsets and the path's lanes (junction-internal chains included) of a lane sequence.
