@@ -819,7 +819,10 @@ class SumoPlant(Plant):
         self._tmp = Path(tempfile.mkdtemp(prefix="platoon-sumo-"))
         # SUMO's own output never reaches the terminal: the run's sumo.log, else a
         # temporary log (deleted at close; errors quote SUMO's messages either way)
-        self._console = _Console(s.log_file or self._tmp / "sumo.log")
+        try:
+            self._console = _Console(s.log_file or self._tmp / "sumo.log")
+        except OSError:  # no fds 1/2 to redirect (a detached process): SUMO prints nowhere
+            self._console = None
         self._start_edge: list[tuple[str, int, float]] = []
         try:
             try:

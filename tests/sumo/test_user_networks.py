@@ -119,6 +119,28 @@ def test_a_flow_routed_from_to_on_a_gzipped_city_network(tmp_path):
     assert np.all(np.diff(x) >= 0) and x[-1] > res.route_length_m * 0.5
 
 
+def test_a_trip_and_a_vehicle_route_reference(grid, tmp_path):
+    """A <trip from= to=> is routed; a <vehicle route="r"> names the route it uses; SUMO's
+    own name of an embedded route ("!id") is accepted too."""
+    rou = tmp_path / "mine.rou.xml"
+    rou.write_text('<routes><route id="r1" edges="A0A1 A1A2"/>'
+                   '<vehicle id="v1" route="r1" depart="500"/>'
+                   '<trip id="t1" from="A0A1" to="B1B2" via="A1B1" depart="500"/>'
+                   '<vehicle id="v2" depart="500"><route edges="A0B0 B0B1"/></vehicle>'
+                   '</routes>')
+    cfg = tmp_path / "mine.sumocfg"
+    cfg.write_text(f'<configuration><input><net-file value="{grid.parent / "net.net.xml"}"/>'
+                   '<route-files value="mine.rou.xml"/></input></configuration>')
+    found = {}
+    for rid in ("t1", "v1", "!v2"):
+        d = exp_dict({"sumocfg": str(cfg), "route": rid, "depart_pos_m": 100.0})
+        found[rid] = check_experiment(write(tmp_path / f"{rid[-2:]}.toml", d))
+    assert found["t1"].route_edges == ["A0A1", "A1B1", "B1B2"]
+    assert found["t1"].exit_lanes == [0, 1, 1]  # right then left: a lane change on A1B1
+    assert found["v1"].route_edges == ["A0A1", "A1A2"]
+    assert found["!v2"].route_edges == ["A0B0", "B0B1"] and found["!v2"].route_lanes == [1, 1]
+
+
 def test_unknown_route_says_where_it_looked(tmp_path, capsys):
     f = write(tmp_path / "e.toml", exp_dict({"sumocfg": str(game("A10KW")),
                                              "route": "veh_nobody"}))
