@@ -197,6 +197,9 @@ def simulate(
         sumo_version=getattr(plant, "version", None) or None,
     )
     metrics = {k: v for k, v in metrics.items() if v is not None}
+    from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
+
+    metrics["outcome"] = run_outcome(metrics, to_dict(exp), pd.read_csv(out_dir / rd.EVENTS))
     rd.write_json(out_dir / rd.METRICS, metrics)
     if exp.output.report:
         _report(out_dir)

@@ -342,6 +342,8 @@ def test_the_headline_says_what_ended_the_run_first(grid, tmp_path):
     head = write_run_report(run.path).read_text().split("class='headline'>")[1]
     t = float(run.events.query("kind == 'arrival'").time_s.iloc[0])
     assert 20.0 < t < 40.0
+    assert run.metrics["outcome"]["reason"] == "arrival"  # in metrics.json too
+    assert run.metrics["outcome"]["ended_s"] == t and not run.metrics["outcome"]["complete"]
     assert head.startswith(f"Ended at {t:.4g} s of the 60 s horizon: platoon.0 arrived at the "
                            f"end of its route. Partial verdict, from the first {t:.4g} s only: ")
     crash = exp_dict({"sumocfg": str(grid), "edges": ["A0A1", "A1A2"], "depart_pos_m": 100.0},
