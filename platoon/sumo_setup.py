@@ -82,8 +82,10 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
         scenario_file = sc.directory / "scenario.toml"
         route, edges, from_edge = ((s.route, s.edges, s.from_edge) if ways
                                    else (sc.route, sc.edges, None))
-        lane = s.lane if s.lane is not None else sc.lane
-        depart = s.depart_pos_m if s.depart_pos_m is not None else sc.depart_pos_m
+        # the scenario's lane and departure position describe its own route: with another
+        # route the lane is chosen from the connections and the platoon starts at its start
+        lane = s.lane if (s.lane is not None or ways) else sc.lane
+        depart = s.depart_pos_m if (s.depart_pos_m is not None or ways) else sc.depart_pos_m
         warmup = sc.warmup_s
         background = sc.background_traffic
     if s.warmup_s is not None:

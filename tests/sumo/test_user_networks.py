@@ -199,6 +199,22 @@ def test_where_no_lane_avoids_a_change_the_platoon_changes_lanes_as_a_unit(grid,
     np.testing.assert_allclose(traj.query("vehicle > 0").gap_m, 8.0, atol=1e-6)
 
 
+def test_from_the_on_ramp_the_platoon_merges_as_a_unit(tmp_path):
+    """Another route on a shipped scenario: the scenario's lane (1) and departure position
+    describe its own route, not this one. The ramp feeds m1's acceleration lane 0, which
+    ends: the platoon changes to lane 1 of m1 together."""
+    d = exp_dict({"scenario": "merge", "from_edge": "ramp", "to_edge": "m2",
+                  "depart_pos_m": 400.0, "background_traffic": False}, duration_s=20.0,
+                 initial={"speed_mps": 20.0}, leader={"speed_mps": 20.0})
+    res = check_experiment(write(tmp_path / "ramp.toml", d))
+    assert res.route_edges == ["ramp", "m1", "m2"]
+    assert res.route_lanes == [0, 0, 0] and res.exit_lanes == [0, 1, 0]
+    run = simulate(experiment_from_dict(d), tmp_path / "run")
+    assert run.status == "ok"
+    assert (run.events.kind == "lane-change").sum() == 4
+    assert not {"teleport", "collision", "member-lost"} & set(run.events.kind)
+
+
 def test_a_pinned_lane_changes_where_it_must_or_is_refused_naming_the_lanes(grid, tmp_path,
                                                                            capsys):
     d = exp_dict({"sumocfg": str(grid), "from_edge": "A0B0", "to_edge": "B0B1", "lane": 0,
