@@ -132,7 +132,10 @@ def write_sweep_report(sweep_dir: str | Path) -> Path:
     if len(bad):
         parts.append("<h2>Runs not ok</h2>")
         cols = ["run_id", "status", "error", "stderr_tail"]
-        parts.append(_table(bad[cols].assign(stderr_tail=bad["stderr_tail"].str[-300:])))
+        if "metrics.outcome.text" in bad.columns:  # what ended the run and when
+            cols.insert(2, "metrics.outcome.text")
+        parts.append(_table(bad[cols].assign(stderr_tail=bad["stderr_tail"].str[-300:])
+                            .rename(columns={"metrics.outcome.text": "outcome"})))
     parts.append("<h2>Results</h2>")
     cols = ["run_id", *fields, "repetition", "seed", "status"]
     cols += [c for c in _TABLE_METRICS if c in frame.columns] + ["wall_time_s"]

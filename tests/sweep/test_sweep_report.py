@@ -46,3 +46,19 @@ def test_example_sweeps_expand(name):
     else:
         assert exp["plant"] == "sumo" and exp["sumo"]["scenario"] == "highway"
         assert exp["platoon"]["accel_max_mps2"][0] == 2.5
+
+
+def test_results_carry_the_outcome_and_the_report_shows_it_for_runs_not_ok(reference,
+                                                                          tmp_path):
+    import pandas as pd
+
+    assert (reference.results["metrics.outcome.reason"] == "horizon").all()
+    out = tmp_path / "copy"
+    shutil.copytree(reference.out_dir, out)
+    frame = pd.read_parquet(out / "results.parquet")
+    frame.loc[0, "status"] = "arrived"  # as a run that reached the end of its route
+    frame.loc[0, "metrics.outcome.text"] = "Ended at 41 s of the 60 s horizon: arrival."
+    frame.to_parquet(out / "results.parquet")
+    text = write_sweep_report(out).read_text()
+    runs_not_ok = text.split("Runs not ok")[1].split("<h2>")[0]
+    assert "Ended at 41 s of the 60 s horizon: arrival." in runs_not_ok
