@@ -108,6 +108,11 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
         edge, lane, pos = res.starts[i]
         out.append(f"  {vid}: x = {snap.position_m[i]:.2f} m on the route (edge {edge} lane "
                    f"{lane} at {pos:.2f} m), {snap.speed_mps[i]:.2f} m/s")
+    if exp.leader.profile == "traffic":
+        attrs = {**(setup.vtype_attrs or {}), **(setup.leader_vtype_attrs or {})}
+        out.append("leader: driven by SUMO's car following" + (
+            " (" + ", ".join(f"{k}={v}" for k, v in attrs.items()) + ")" if attrs
+            else " (SUMO's default vType: Krauss, sigma 0.5)"))
     t = res.traffic
     speed = t["mean_speed_on_route_mps"]
     speed_text = "" if math.isnan(speed) else f", mean speed {speed:.1f} m/s"
@@ -115,6 +120,9 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
                f"{t['others_on_route']} on the route's edges{speed_text}, {t['ahead_on_path']} "
                f"ahead of the leader on its lanes; {t['pending']} more to depart"
                + ("" if setup.background_traffic else " (background traffic off)"))
+    if t["types_on_route"]:
+        out.append("  on the route by vType: " + ", ".join(
+            f"{k} {n}" for k, n in sorted(t["types_on_route"].items(), key=lambda kv: -kv[1])))
     res.wall_s = time.perf_counter() - started
     out.append(f"checked in {res.wall_s:.2f} s")
     return res

@@ -1257,8 +1257,9 @@ class SumoPlant(Plant):
             ``sumo_time_s``; ``others_total`` (vehicles in the simulation besides the
             members); ``others_on_route`` and ``mean_speed_on_route_mps`` (those on the
             route's edges, NaN speed when none); ``ahead_on_path`` (on the platoon's lanes
-            ahead of the leader, within the route); ``pending`` (vehicles loaded or still to
-            depart, SUMO's ``getMinExpectedNumber`` less those running).
+            ahead of the leader, within the route); ``types_on_route`` (vType id -> count of
+            those on the route's edges); ``pending`` (vehicles loaded or still to depart,
+            SUMO's ``getMinExpectedNumber`` less those running).
         """
         import libsumo
 
@@ -1267,6 +1268,10 @@ class SumoPlant(Plant):
         ids = [v for e in route_edges for v in edge.getLastStepVehicleIDs(e)
                if v not in self._members]
         speeds = [veh.getSpeed(v) for v in ids]
+        types: dict[str, int] = {}
+        for v in ids:
+            t = veh.getTypeID(v)
+            types[t] = types.get(t, 0) + 1
         lead = float(self._x[0])
         ahead = 0
         for start, _end, lane in self.road.path_lanes:
@@ -1277,7 +1282,7 @@ class SumoPlant(Plant):
         return {"sumo_time_s": float(sim.getTime()), "others_total": running - self.n,
                 "others_on_route": len(ids),
                 "mean_speed_on_route_mps": float(np.mean(speeds)) if speeds else float("nan"),
-                "ahead_on_path": ahead,
+                "ahead_on_path": ahead, "types_on_route": types,
                 "pending": max(0, int(sim.getMinExpectedNumber()) - running)}
 
     def sumo_version(self) -> tuple[int, str] | None:

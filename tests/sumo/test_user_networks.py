@@ -338,6 +338,8 @@ def test_check_takes_under_5_s_on_every_shipped_scenario(name, capsys):
     out = capsys.readouterr().out
     assert wall < 5.0, wall
     assert "route:" in out and "lane" in out and "platoon.0: x =" in out and "traffic:" in out
+    if name == "merge-traffic":  # the traffic it meets: the scenario's human drivers
+        assert "on the route by vType: human" in out and "leader: driven by SUMO" in out
 
 
 def test_check_refuses_what_a_run_refuses_in_the_law_too(tmp_path, capsys):
