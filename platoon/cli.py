@@ -1,4 +1,4 @@
-"""Command line: ``platoon run | compare | sweep | report | paper``.
+"""Command line: ``platoon run | compare | sweep | check | report | paper``.
 
 Every bad input ends in one message naming the file, field, value and what is allowed, and
 exit status 2 — never a traceback.
@@ -52,6 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=("ideal", "sumo"))
     overrides(p)
     common(p)
+
+    p = sub.add_parser("check", help="validate an experiment against its network, print "
+                       "the route, the insertion and the traffic it meets")
+    p.add_argument("experiment", type=Path, help="experiment TOML file")
+    p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
     p.add_argument("dirs", type=Path, nargs="+")
@@ -135,15 +140,26 @@ def _cmd_run(args) -> int:
 
 
 def _summary(res) -> None:
-    from platoon.analysis import summary_row
+    from platoon.analysis import run_outcome, summary_row
 
     row = summary_row(res.metrics)
-    print(f"{res.path}: status {res.status}")
+    outcome = run_outcome(res.metrics, _config_of(res.path), res.events)
+    print(f"{res.path}: status {res.status}. {outcome['text']}"
+          + ("" if outcome["complete"] else " (the figures below are partial)"))
     for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
         if row.get(key) is not None:
             print(f"  {key}: {row[key]}")
     if (res.path / "report.html").exists():
         print(f"  report: {res.path / 'report.html'}")
+
+
+def _config_of(run_dir: Path) -> dict:
+    from platoon.schema import read_toml
+
+    try:
+        return read_toml(run_dir / "config.toml")
+    except InputError:
+        return {}
 
 
 def _cmd_compare(args) -> int:
@@ -155,6 +171,14 @@ def _cmd_compare(args) -> int:
                      overwrite=args.overwrite, quiet=args.quiet)
     if not args.quiet:
         print(f"comparison report: {report}")
+    return 0
+
+
+def _cmd_check(args) -> int:
+    from platoon.check import check_experiment
+
+    over = {"plant": args.plant} if args.plant else None
+    print("\n".join(check_experiment(args.experiment, over).lines))
     return 0
 
 
@@ -191,6 +215,7 @@ def _cmd_sweep(args) -> int:
 COMMANDS = {
     "run": _cmd_run,
     "compare": _cmd_compare,
+    "check": _cmd_check,
     "report": _cmd_report,
     "paper": _cmd_paper,
     "sweep": _cmd_sweep,

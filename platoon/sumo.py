@@ -80,8 +80,9 @@ Events (``self.events``)
 :data:`SPEED_OVERRIDE_TOL_MPS`, e.g. speed mode 31 clipping), ``cut-in`` (``getLeader`` of a
 member is an outsider instead of its predecessor; the snapshot's ``extra`` then carries
 ``cut_in``, and ``radar_gap_m`` / ``radar_speed_mps`` are the gap to and speed of the
-outsider), ``cut-out`` (it has left). Episodic kinds are reported when they
-start, not every step. After control ended ``advance`` keeps returning ``None``.
+outsider), ``cut-out`` (it has left), ``lane-change`` (a lane change the route needs, made
+as a unit: :meth:`SumoPlant._change_lanes`). Episodic kinds are reported when they start,
+not every step. After control ended ``advance`` keeps returning ``None``.
 """
 
 from __future__ import annotations
@@ -92,10 +93,9 @@ import os
 import shutil
 import sys
 import tempfile
-import xml.etree.ElementTree as ET
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 from xml.sax.saxutils import quoteattr
@@ -104,6 +104,7 @@ import numpy as np
 
 from platoon.errors import InputError, SimulationError
 from platoon.plant import DiscreteLag, Event, Plant, Policy, Snapshot
+from platoon.road import Road
 
 if TYPE_CHECKING:
     from platoon.scenarios import Scenario
@@ -141,6 +142,11 @@ SUMO_INVALID = -1073741824.0
 INSERTION_TIMEOUT_S = 10.0
 #: |v_SUMO - v_commanded| above which a speed override is reported [m/s].
 SPEED_OVERRIDE_TOL_MPS = 1e-6
+#: A route's lane change starts at the latest when the leader is this close to the end of
+#: the edge where it must be made [m] (half the edge on shorter edges).
+LANE_CHANGE_RESERVE_M = 30.0
+#: Duration of a ``changeLane`` request [s] (renewed until SUMO reports the new lane).
+LANE_CHANGE_HOLD_S = 1.0
 #: Default SUMO emergency deceleration; a vType's emergencyDecel is at least its decel.
 DEFAULT_EMERGENCY_DECEL_MPS2 = 9.0
 #: extra_args that would break the plant's invariants.
@@ -182,6 +188,29 @@ def _as_array(name: str, value: object, n: int | None, *, positive: bool = False
     return arr
 
 
+#: vType attributes the platoon's own fields set (not overridable through vtype_attrs).
+_OWN_VTYPE_ATTRS = ("id", "length", "minGap", "accel", "decel")
+
+
+def _vtype_attrs(name: str, attrs: object) -> dict[str, str] | None:
+    """Validated SUMO vType attributes: identifier names, values as strings."""
+    if attrs is None:
+        return None
+    if not isinstance(attrs, dict):
+        raise InputError(f"{attrs!r} is not a table of vType attributes", field=name)
+    out = {}
+    for k, v in attrs.items():
+        if not isinstance(k, str) or not k.replace("_", "a").isalnum() or not k[0].isalpha():
+            raise InputError(f"{k!r} is not a SUMO vType attribute name", field=name)
+        if k in _OWN_VTYPE_ATTRS:
+            raise InputError(f"{k!r} is set by the platoon's own fields (platoon.length_m, "
+                             "min_gap_m, accel_max_mps2, decel_max_mps2)", field=f"{name}.{k}")
+        if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+            raise InputError(f"{v!r} is not a string or a number", field=f"{name}.{k}")
+        out[k] = v if isinstance(v, str) else repr(v)
+    return out
+
+
 def _sumo_load_messages(sumocfg: Path, timeout_s: float = 30.0) -> str:
     """What the ``sumo`` binary of the eclipse-sumo wheel prints when loading ``sumocfg``."""
     import subprocess
@@ -211,10 +240,14 @@ class SumoSetup:
     ----------
     sumocfg : Path
         The scenario's SUMO configuration (network, background routes).
-    route_id, route_edges
-        Exactly one: a route id of the configuration's route files, or the edge ids.
-    lane : int
-        Lane index on the route's first edge; the platoon follows that lane's connections.
+    route_id, route_edges, from_edge
+        Exactly one: a route id wherever the configuration's route files define it (a
+        ``<route>``, or the route of a ``<vehicle>``, ``<flow>`` or ``<trip>`` of that id), the
+        edge ids, or ``from_edge`` with ``to_edge`` (and ``via_edges``) routed by sumolib.
+    lane : int or None
+        Lane index on the route's first edge; ``None``: chosen from the connections (the
+        rightmost lane from which the route is driven without a lane change). The lanes along
+        the route follow the connections (:func:`platoon.road.choose_lanes`).
     lengths_m, min_gap_m, accel_max_mps2, decel_max_mps2
         Per-member vehicle length, common minGap, and acceleration limits (positive).
     initial_positions_m : ndarray (N,)
@@ -255,6 +288,21 @@ class SumoSetup:
         Further SUMO options (``--random`` and options the plant sets itself are refused).
     scenario_file : Path, optional
         Named in error messages about the route, lane and positions (e.g. the scenario.toml).
+    to_edge : str, optional
+    via_edges : tuple of str
+    lane_overrides : dict of str to int, optional
+        Pins the lane on the edges named (the rest is chosen around them).
+    background_traffic : bool
+        False: the configuration's route files are not loaded (the platoon drives alone).
+    vtype_attrs, leader_vtype_attrs : dict of str to str
+        Further SUMO vType attributes of every member (e.g. ``carFollowModel``, ``sigma``,
+        ``tau``, ``vClass``) and, over those, of the leader (they matter where SUMO drives: the
+        ``traffic`` leader, a released member). ``length``, ``minGap``, ``accel`` and ``decel``
+        come from the platoon's own fields.
+    log_file : Path, optional
+        SUMO's own output (stdout, stderr, warnings) for the plant's lifetime goes here
+        (written as a hidden temporary file and renamed into place at :meth:`SumoPlant.close`)
+        instead of the terminal.
     native : str, optional
         One of :data:`NATIVE_CONTROLLERS`: SUMO's own C++ drives the followers (the plant
         only feeds them their neighbours' data, observes and logs); the policy's commands for
@@ -269,7 +317,7 @@ class SumoSetup:
     sumocfg: Path
     route_id: str | None
     route_edges: tuple[str, ...] | None
-    lane: int
+    lane: int | None
     lengths_m: np.ndarray
     min_gap_m: float
     accel_max_mps2: np.ndarray
@@ -294,6 +342,14 @@ class SumoSetup:
     log_emissions: bool = False
     extra_args: tuple[str, ...] = ()
     scenario_file: Path | None = None
+    from_edge: str | None = None
+    to_edge: str | None = None
+    via_edges: tuple[str, ...] = ()
+    lane_overrides: dict[str, int] | None = None
+    background_traffic: bool = True
+    vtype_attrs: dict[str, str] | None = None
+    leader_vtype_attrs: dict[str, str] | None = None
+    log_file: Path | None = None
     lag_model: str = "exact"
     native: str | None = None
     native_vtype: tuple[tuple[str, str], ...] = ()
@@ -302,8 +358,30 @@ class SumoSetup:
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "sumocfg", Path(self.sumocfg))
-        if (self.route_id is None) == (self.route_edges is None):
-            raise InputError("give exactly one of route_id and route_edges", field="route_id")
+        given = [self.route_id is not None, self.route_edges is not None,
+                 self.from_edge is not None]
+        if sum(given) != 1:
+            raise InputError("give exactly one of route_id, route_edges and from_edge/to_edge",
+                             field="route_id")
+        if (self.from_edge is None) != (self.to_edge is None):
+            raise InputError("from_edge and to_edge go together", field="to_edge")
+        for name in ("from_edge", "to_edge"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, str) or not v):
+                raise InputError(f"{v!r} is not an edge id", field=name)
+        via = tuple(self.via_edges)
+        if not all(isinstance(e, str) and e for e in via):
+            raise InputError(f"{list(via)!r} is not a list of edge ids", field="via_edges")
+        s(self, "via_edges", via)
+        if self.lane_overrides is not None:
+            lanes = dict(self.lane_overrides)
+            for e, k in lanes.items():
+                if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+                    raise InputError(f"{k!r} is not a lane index (an integer >= 0)",
+                                     field=f"lanes.{e}")
+            s(self, "lane_overrides", {str(e): int(k) for e, k in lanes.items()})
+        for name in ("vtype_attrs", "leader_vtype_attrs"):
+            s(self, name, _vtype_attrs(name, getattr(self, name)))
         if self.route_id is not None and (not isinstance(self.route_id, str) or not self.route_id):
             raise InputError(f"{self.route_id!r} is not a route id", field="route_id")
         if self.route_edges is not None:
@@ -315,6 +393,8 @@ class SumoSetup:
         for name, hi in (("lane", None), ("seed", None), ("speed_mode", SPEED_MODE_MAX),
                          ("lane_change_mode", LANE_CHANGE_MODE_MAX)):
             value = getattr(self, name)
+            if name == "lane" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0 \
                     or (hi is not None and value > hi):
                 allowed = "an integer >= 0" if hi is None else f"an integer bit set 0..{hi}"
@@ -386,7 +466,7 @@ class SumoSetup:
                 raise InputError(f"{a!r} is not allowed: {_FORBIDDEN_ARGS[key]}",
                                  field="extra_args")
         s(self, "extra_args", args)
-        for name in ("fcd_output", "emission_output", "scenario_file"):
+        for name in ("fcd_output", "emission_output", "scenario_file", "log_file"):
             if getattr(self, name) is not None:
                 s(self, name, Path(getattr(self, name)))
         if self.native is not None and self.native not in NATIVE_CONTROLLERS:
@@ -399,6 +479,11 @@ class SumoSetup:
     def n(self) -> int:
         """Number of members."""
         return int(self.lengths_m.size)
+
+    @property
+    def vclass(self) -> str:
+        """The members' SUMO vehicle class (lanes are chosen among those open to it)."""
+        return (self.vtype_attrs or {}).get("vClass", "passenger")
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, n: int, *, spacing_m: float = 10.0,
@@ -425,125 +510,51 @@ class SumoSetup:
 # --------------------------------------------------------------------------- network
 
 
-@dataclass
-class _Road:
-    """The platoon's road: route edges, lane on each, and cumulative offsets."""
-
-    edges: list[str]
-    lanes: list[int]              # lane index on each edge
-    lane_lengths: list[float]
-    offsets: np.ndarray           # route position of the start of each edge
-    length_m: float               # route position of the end of the last edge
-    additional_files: list[Path] = field(default_factory=list)
-    #: (start_m, end_m, lane_id) of every lane of the path, junction-internal lanes included
-    path_lanes: list[tuple[float, float, str]] = field(default_factory=list)
+#: The road is read by :mod:`platoon.road` (sumolib); the old name stays for benchmarks.
+_Road = Road
 
 
-def _files_of(cfg: Path, root: ET.Element, option: str) -> list[Path]:
-    node = root.find(f"./input/{option}")
-    if node is None:
-        node = root.find(f".//{option}")
-    if node is None or not node.get("value"):
-        return []
-    return [(cfg.parent / v.strip()).resolve() for v in node.get("value", "").split(",")
-            if v.strip()]
+def _read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
+    """Resolve the configuration, read the network and find the route and its lanes.
 
+    ``workdir`` holds the resolved configuration (a temporary directory when not given).
+    """
+    from platoon import road as rd
 
-def _parse(path: Path, what: str) -> ET.Element:
+    where = str(setup.scenario_file or setup.sumocfg)
+    own = workdir is None
+    work = Path(tempfile.mkdtemp(prefix="platoon-road-")) if own else Path(workdir)
     try:
-        return ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise InputError(f"malformed {what}: {exc}", file=str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot read {what}: {exc.strerror}", file=str(path)) from None
-
-
-def _read_road(setup: SumoSetup) -> _Road:
-    """Read net and routes named by the sumocfg; validate route, lane and positions."""
-    cfg = setup.sumocfg
-    where = str(setup.scenario_file or cfg)
-    root = _parse(cfg, "SUMO configuration")
-    nets = _files_of(cfg, root, "net-file")
+        options = rd.resolve_config(setup.sumocfg, work)
+    finally:
+        if own:
+            shutil.rmtree(work, ignore_errors=True)
+    nets = rd._file_list(options, "net-file")
     if len(nets) != 1:
-        raise InputError(f"needs exactly one <net-file>, found {len(nets)}", file=str(cfg),
-                         field="net-file")
-    net = _parse(nets[0], "network")
-    lanes: dict[str, list[tuple[str, float]]] = {}
-    internal_len: dict[str, float] = {}
-    for edge in net.iter("edge"):
-        eid = edge.get("id", "")
-        internal = edge.get("function") == "internal"
-        ls = [(lane.get("id", ""), float(lane.get("length", "nan"))) for lane in
-              edge.iter("lane")]
-        if internal:
-            internal_len.update(ls)
-        else:
-            lanes[eid] = ls
-    conns: dict[tuple[str, int], list[tuple[str, int, str]]] = {}
-    for c in net.iter("connection"):
-        key = (c.get("from", ""), int(c.get("fromLane", "0")))
-        conns.setdefault(key, []).append((c.get("to", ""), int(c.get("toLane", "0")),
-                                          c.get("via", "")))
+        raise InputError(f"needs exactly one net-file, found {len(nets)}",
+                         file=str(setup.sumocfg), field="net-file")
+    net = rd.read_net(nets[0])
+    routes = rd._file_list(options, "route-files")
+    vclass = setup.vclass
     if setup.route_id is not None:
-        routes = _files_of(cfg, root, "route-files")
-        found = None
-        for rf in routes:
-            for r in _parse(rf, "routes file").iter("route"):
-                if r.get("id") == setup.route_id:
-                    found = r
-                    break
-            if found is not None:
-                break
-        if found is None:
-            raise InputError(
-                f"unknown route {setup.route_id!r}: not defined (as a top-level <route id=...>)"
-                f" in {', '.join(str(r) for r in routes) or 'any route file of ' + str(cfg)}",
-                file=where, field="route")
-        edges = found.get("edges", "").split()
-        try:
-            edges = edges * (1 + int(found.get("repeat", "0")))
-        except ValueError:
-            raise InputError(f"route {setup.route_id!r}: repeat={found.get('repeat')!r} is not "
-                             "an integer", file=where, field="route") from None
+        edges, source = rd.find_route(net, routes, setup.route_id, vclass, where)
+    elif setup.route_edges is not None:
+        edges, source = list(setup.route_edges), "the edges given"
     else:
-        edges = list(setup.route_edges or ())
+        edges = rd.route_between(net, setup.from_edge, setup.to_edge, setup.via_edges, vclass,
+                                 where, "from_edge")
+        source = f"routed from {setup.from_edge!r} to {setup.to_edge!r}" + (
+            f" via {', '.join(map(repr, setup.via_edges))}" if setup.via_edges else "")
     if not edges:
         raise InputError("the route has no edges", file=where, field="route")
     for e in edges:
-        if e not in lanes:
+        if not net.hasEdge(e) or net.getEdge(e).getFunction() == "internal":
             raise InputError(f"unknown edge {e!r}: not in the network {nets[0]}", file=where,
                              field="route" if setup.route_id else "edges")
-    n_lanes = len(lanes[edges[0]])
-    if setup.lane >= n_lanes:
-        raise InputError(f"lane {setup.lane} is out of range: edge {edges[0]!r} has {n_lanes} "
-                         f"lane(s), indices 0..{n_lanes - 1}", file=where, field="lane")
-    lane_idx = [setup.lane]
-    lane_len = [lanes[edges[0]][setup.lane][1]]
-    offsets = [0.0]
-    path = [(0.0, lane_len[0], f"{edges[0]}_{setup.lane}")]
-    for k in range(len(edges) - 1):
-        here, nxt = edges[k], edges[k + 1]
-        options = [c for c in conns.get((here, lane_idx[-1]), []) if c[0] == nxt]
-        if not options:
-            raise InputError(f"lane {lane_idx[-1]} of edge {here!r} has no connection to the "
-                             f"next route edge {nxt!r} (the platoon does not change lanes)",
-                             file=where, field="lane")
-        to_lane, via = options[0][1], options[0][2]
-        seg = 0.0
-        while via:  # chain of junction-internal lanes
-            start = offsets[-1] + lane_len[-1] + seg
-            seg += internal_len.get(via, 0.0)
-            path.append((start, offsets[-1] + lane_len[-1] + seg, via))
-            vedge, _, vidx = via.rpartition("_")
-            nexts = [c for c in conns.get((vedge, int(vidx)), []) if c[2]]
-            via = nexts[0][2] if nexts else ""
-        offsets.append(offsets[-1] + lane_len[-1] + seg)
-        lane_idx.append(to_lane)
-        lane_len.append(lanes[nxt][to_lane][1])
-        path.append((offsets[-1], offsets[-1] + lane_len[-1], f"{nxt}_{to_lane}"))
-    return _Road(edges=edges, lanes=lane_idx, lane_lengths=lane_len,
-                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
-                 additional_files=_files_of(cfg, root, "additional-files"), path_lanes=path)
+    lanes, exits = rd.choose_lanes(net, edges, setup.lane, setup.lane_overrides, vclass, where)
+    return rd.build_road(net, edges, lanes, exits, vclass,
+                         additional_files=rd._file_list(options, "additional-files"),
+                         route_files=routes, net_file=nets[0], source=source, options=options)
 
 
 # --------------------------------------------------------------------------- the plant
@@ -562,6 +573,62 @@ class _StepAPI(NamedTuple):
 
 def _fmt(x: float) -> str:
     return repr(float(x))
+
+
+class _Console:
+    """SUMO's console output (fds 1 and 2, written by its C++ code) into a log file.
+
+    Python's own ``sys.stdout``/``sys.stderr``, where they write to those fds, are pointed
+    at duplicates of the original ones meanwhile, so the tool's lines (progress bars,
+    messages) still reach the terminal. The file is written under a hidden temporary name
+    and renamed into place by :meth:`restore`.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        self.fh = open(self.tmp, "wb")  # noqa: SIM115 - closed in restore()
+        self.saved: dict[int, int] = {}
+        self.streams: dict[str, object] = {}
+        for fd, name in ((1, "stdout"), (2, "stderr")):
+            stream = getattr(sys, name)
+            try:
+                uses_fd = stream.fileno() == fd
+            except (AttributeError, OSError, ValueError):  # pytest capsys, StringIO, ...
+                uses_fd = False
+            self.saved[fd] = os.dup(fd)
+            if uses_fd:
+                self.streams[name] = stream
+                setattr(sys, name, open(os.dup(self.saved[fd]), "w", buffering=1,  # noqa: SIM115
+                                        encoding=getattr(stream, "encoding", None) or "utf-8",
+                                        errors="replace"))
+            os.dup2(self.fh.fileno(), fd)
+
+    def write(self, text: str) -> None:
+        self.fh.write(text.encode(errors="replace"))
+        self.fh.flush()
+
+    def restore(self) -> None:
+        """Give the fds back (idempotent) and rename the log into place."""
+        if self.fh.closed:
+            return
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)  # C stdio buffers of SUMO's messages
+        except (OSError, AttributeError):
+            pass
+        for name, stream in self.streams.items():
+            getattr(sys, name).close()
+            setattr(sys, name, stream)
+        for fd, saved in self.saved.items():
+            os.dup2(saved, fd)
+            os.close(saved)
+        self.fh.close()
+        os.replace(self.tmp, self.path)
 
 
 class SumoPlant(Plant):
@@ -589,6 +656,7 @@ class SumoPlant(Plant):
         self._started = False
         self._closed = False
         self._tmp: Path | None = None
+        self._console: _Console | None = None
         self._t0 = 0.0
         self.version: tuple[int, str] | None = None
         #: The reading after the step that ended control (e.g. the collision), if available.
@@ -617,6 +685,8 @@ class SumoPlant(Plant):
         self._index = {v: i for i, v in enumerate(self.ids)}
         self._members = frozenset(self.ids)
         self._fast: _StepAPI | None = None
+        self._lane_todo: list[dict] = []
+        self._begin_s = 0.0  # the configuration's <begin> (SUMO time at load)
         self._lane_starts: list[float] | None = None
         self._lane_ends: list[float] = []
         self._lane_window: dict[tuple[int, int], list[str]] = {}
@@ -655,7 +725,7 @@ class SumoPlant(Plant):
     def _write_additional(self, road: _Road) -> Path:
         s = self.setup
         lines = ["<additional>"]
-        depart = _fmt(s.warmup_s)
+        depart = _fmt(self._begin_s + s.warmup_s)
         for i, vid in enumerate(self.ids):
             x = float(s.initial_positions_m[i])
             k = int(np.searchsorted(road.offsets, x, side="right") - 1)
@@ -672,24 +742,26 @@ class SumoPlant(Plant):
                                 f"{road.edges[k]!r}")
             self._base[i] = road.offsets[k] + pos
             decel = float(s.decel_max_mps2[i])
-            native = ""
+            attrs = {"emergencyDecel": _fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2)),
+                     "speedFactor": "1", "speedDev": "0", **(s.vtype_attrs or {})}
+            if i == 0:
+                attrs.update(s.leader_vtype_attrs or {})
             min_gap = s.min_gap_m
             if s.native is not None and (i > 0 or s.native == "sumo-cacc"):
-                attrs = dict(s.native_vtype)
-                if "minGap" in attrs:
-                    min_gap = float(attrs.pop("minGap"))
+                native = dict(s.native_vtype)
+                if "minGap" in native:
+                    min_gap = float(native.pop("minGap"))
                 if s.native.startswith("cc-"):
                     # the CC model's laws read SUMO's gap minus minGap: 0 makes it the gap
                     min_gap = 0.0
-                    attrs.setdefault("lanesCount", str(1 + max(road.lanes)))
-                    attrs["tauEngine"] = _fmt(s.lag_s[i])
-                native = "".join(f" {k}={quoteattr(v)}" for k, v in attrs.items())
+                    native.setdefault("lanesCount", str(1 + max(road.lanes)))
+                    native["tauEngine"] = _fmt(s.lag_s[i])
+                attrs.update(native)
+            more = "".join(f" {k}={quoteattr(v)}" for k, v in attrs.items())
             lines.append(
                 f'  <vType id={quoteattr(vid + ".type")} length="{_fmt(s.lengths_m[i])}" '
                 f'minGap="{_fmt(min_gap)}" accel="{_fmt(s.accel_max_mps2[i])}" '
-                f'decel="{_fmt(decel)}" '
-                f'emergencyDecel="{_fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2))}" '
-                f'speedFactor="1" speedDev="0"{native}/>')
+                f'decel="{_fmt(decel)}"{more}/>')
             lines.append(f'  <route id={quoteattr(vid + ".route")} '
                          f'edges="{" ".join(road.edges[k:])}"/>')
             lines.append(
@@ -706,7 +778,12 @@ class SumoPlant(Plant):
     def _command(self, road: _Road, add: Path) -> list[str]:
         s = self.setup
         adds = [str(p) for p in road.additional_files] + [str(add)]
-        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds),
+        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds)]
+        if not s.background_traffic:  # the platoon alone: none of the configuration's routes
+            empty = self._tmp / "no-traffic.rou.xml"
+            empty.write_text("<routes/>\n")
+            cmd += ["--route-files", str(empty)]
+        cmd += [
                "--step-length", _fmt(s.step_s), "--seed", str(s.seed),
                "--step-method.ballistic", "true",
                "--collision.action", s.collision_action,
@@ -753,7 +830,10 @@ class SumoPlant(Plant):
                              + (f"\nSUMO said:\n{text}" if text else ""),
                              file=str(self.setup.sumocfg))
         if text:
-            print(text, file=sys.stderr)
+            if self._console is not None:
+                self._console.write(text + "\n")
+            else:
+                print(text, file=sys.stderr)
         _version = self.version
         _active = self
         self._started = True
@@ -783,10 +863,16 @@ class SumoPlant(Plant):
             raise InputError(f"no such SUMO configuration: {s.sumocfg}", field="sumocfg",
                              file=str(s.scenario_file) if s.scenario_file else None)
         self._tmp = Path(tempfile.mkdtemp(prefix="platoon-sumo-"))
+        # SUMO's own output never reaches the terminal: the run's sumo.log, else a
+        # temporary log (deleted at close; errors quote SUMO's messages either way)
+        try:
+            self._console = _Console(s.log_file or self._tmp / "sumo.log")
+        except OSError:  # no fds 1/2 to redirect (a detached process): SUMO prints nowhere
+            self._console = None
         self._start_edge: list[tuple[str, int, float]] = []
         try:
             try:
-                road = _read_road(s)
+                road = _read_road(s, self._tmp)
             except InputError as exc:
                 if "malformed" in str(exc):
                     # Let SUMO speak (its text names file, line and column in its own terms),
@@ -797,6 +883,18 @@ class SumoPlant(Plant):
                         raise InputError(f"{exc}\nSUMO said:\n{said}") from None
                 raise
             self.road = road
+            # a configuration's <begin> shifts SUMO's clock: the warm-up counts from there
+            from sumolib.miscutils import parseTime
+
+            try:
+                self._begin_s = float(parseTime(road.options.get("begin", "0")))
+            except (TypeError, ValueError):
+                self._begin_s = 0.0
+            self._lane_todo = [
+                {"k": k, "from": a, "to": b, "start": float(road.offsets[k]),
+                 "end": float(road.offsets[k] + road.lane_lengths[k]), "started": False,
+                 "pending": s.initial_positions_m < road.offsets[k] + road.lane_lengths[k]}
+                for k, a, b in road.lane_changes]
             if s.initial_positions_m[0] >= road.length_m:
                 raise InputError(
                     f"leader position {s.initial_positions_m[0]} m is beyond the end of the "
@@ -816,7 +914,7 @@ class SumoPlant(Plant):
         sim, veh = libsumo.simulation, libsumo.vehicle
         eps = 1e-9
         try:
-            while sim.getTime() < s.warmup_s - s.step_s / 2:
+            while sim.getTime() < self._begin_s + s.warmup_s - s.step_s / 2:
                 sim.step()
             self._clear_footprint(libsumo)
             deadline = sim.getTime() + INSERTION_TIMEOUT_S
@@ -846,6 +944,11 @@ class SumoPlant(Plant):
                     self._event("insertion", vid, detail=f"edge {edge} lane {lane} pos {pos:.3f}"
                                 f" m at SUMO time {sim.getTime():.3f} s")
         except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
+            if "Departure speed" in str(exc):  # SUMO refuses the member's own input
+                raise InputError(
+                    f"{s.initial_speeds_mps.tolist()!r}: SUMO refused to insert the platoon: "
+                    f"{exc} (start at most at the lane's speed limit)",
+                    field="initial_speeds_mps", file=str(s.scenario_file or s.sumocfg)) from None
             raise SimulationError(f"SUMO failed while inserting the platoon: {exc}"
                                   + self._messages_suffix()) from None
         self._t0 = float(sim.getTime())
@@ -1146,7 +1249,38 @@ class SumoPlant(Plant):
         if snap is None:
             return None
         self._check_speeds(libsumo, snap)
+        if self._lane_todo:
+            self._change_lanes(libsumo, snap.position_m)
         return snap
+
+    def _change_lanes(self, libsumo: object, x: np.ndarray) -> None:
+        """Lane changes the route needs (:attr:`platoon.road.Road.lane_changes`), as a unit.
+
+        On an edge where the platoon must change lanes, every member still to change does so
+        at the same step once all of them are on that edge, or once the leader is within
+        :data:`LANE_CHANGE_RESERVE_M` of the edge's end; members that reach the edge later
+        change on entering it. A request is repeated until SUMO reports the member on its
+        new lane (``changeLane`` with the plant's lane-change mode)."""
+        veh = libsumo.vehicle
+        for todo in self._lane_todo:
+            k, to, start, end, pending = todo["k"], todo["to"], todo["start"], todo["end"], \
+                todo["pending"]
+            on = pending & (x >= start) & (x < end)
+            if not todo["started"]:
+                reserve = min(LANE_CHANGE_RESERVE_M, 0.5 * (end - start))
+                todo["started"] = bool(on[pending].all() or (pending[0] and x[0] >= end - reserve)
+                                       or not pending[0])
+            if not todo["started"]:
+                continue
+            for i in np.flatnonzero(on):
+                vid = self.ids[i]
+                if veh.getLaneIndex(vid) == to:
+                    pending[i] = False
+                    self._event("lane-change", vid, detail=f"edge {self.road.edges[k]} lane "
+                                f"{todo['from']} -> {to} at x = {x[i]:.2f} m")
+                else:
+                    veh.changeLane(vid, to, LANE_CHANGE_HOLD_S)
+        self._lane_todo = [t for t in self._lane_todo if t["pending"].any()]
 
     def _step_events(self, libsumo: object) -> None:
         sim = libsumo.simulation
@@ -1213,6 +1347,47 @@ class SumoPlant(Plant):
         self._override = over
         self._override_any = bool(over.any())
 
+    def start_places(self) -> list[tuple[str, int, float]]:
+        """Where each member was inserted: (edge, lane index, position on the lane [m])."""
+        return list(self._start_edge)
+
+    def traffic(self) -> dict[str, object]:
+        """The other traffic now (``platoon check`` calls it right after :meth:`start`).
+
+        Returns
+        -------
+        dict
+            ``sumo_time_s``; ``others_total`` (vehicles in the simulation besides the
+            members); ``others_on_route`` and ``mean_speed_on_route_mps`` (those on the
+            route's edges, NaN speed when none); ``ahead_on_path`` (on the platoon's lanes
+            ahead of the leader, within the route); ``types_on_route`` (vType id -> count of
+            those on the route's edges); ``pending`` (vehicles loaded or still to depart,
+            SUMO's ``getMinExpectedNumber`` less those running).
+        """
+        import libsumo
+
+        veh, edge, sim = libsumo.vehicle, libsumo.edge, libsumo.simulation
+        route_edges = list(dict.fromkeys(self.road.edges))
+        ids = [v for e in route_edges for v in edge.getLastStepVehicleIDs(e)
+               if v not in self._members]
+        speeds = [veh.getSpeed(v) for v in ids]
+        types: dict[str, int] = {}
+        for v in ids:
+            t = veh.getTypeID(v)
+            types[t] = types.get(t, 0) + 1
+        lead = float(self._x[0])
+        ahead = 0
+        for start, _end, lane in self.road.path_lanes:
+            for v in libsumo.lane.getLastStepVehicleIDs(lane):
+                if v not in self._members and start + veh.getLanePosition(v) > lead:
+                    ahead += 1
+        running = veh.getIDCount()
+        return {"sumo_time_s": float(sim.getTime()), "others_total": running - self.n,
+                "others_on_route": len(ids),
+                "mean_speed_on_route_mps": float(np.mean(speeds)) if speeds else float("nan"),
+                "ahead_on_path": ahead, "types_on_route": types,
+                "pending": max(0, int(sim.getMinExpectedNumber()) - running)}
+
     def sumo_version(self) -> tuple[int, str] | None:
         """What ``libsumo.start`` returned for this plant (record it with the run)."""
         return self.version
@@ -1232,6 +1407,9 @@ class SumoPlant(Plant):
                 pass
             if _active is self:
                 _active = None
+        if self._console is not None:
+            self._console.restore()
+            self._console = None
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
