@@ -1,4 +1,4 @@
-"""Command line: ``platoon run | compare | sweep | report | paper``.
+"""Command line: ``platoon run | compare | sweep | check | report | paper``.
 
 Every bad input ends in one message naming the file, field, value and what is allowed, and
 exit status 2 — never a traceback.
@@ -39,21 +39,35 @@ def build_parser() -> argparse.ArgumentParser:
                        help="run even when the resource estimate exceeds the documented "
                             "limits (README: Resource limits)")
 
+    def overrides(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override an experiment field, e.g. controller.topology="
+                       "leader-predecessor or actuation.lag_s=0.5 (VALUE is a TOML value; "
+                       "repeatable)")
+
     p = sub.add_parser("run", help="run one experiment")
     p.add_argument("experiment", type=Path, help="experiment TOML file")
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>)")
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
+    overrides(p)
     common(p)
     large(p)
 
     p = sub.add_parser("compare", help="one experiment, several controllers, one report")
     p.add_argument("experiment", type=Path)
     p.add_argument("--controllers", default="compositional,conventional,naive",
-                   help="comma-separated protocols (default: all three)")
+                   help="comma-separated controllers: compositional, conventional, naive, "
+                   "compositional-3 (lag-aware, order 3) (default: the first three)")
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
+    overrides(p)
     common(p)
     large(p)
+
+    p = sub.add_parser("check", help="validate an experiment against its network, print "
+                       "the route, the insertion and the traffic it meets")
+    p.add_argument("experiment", type=Path, help="experiment TOML file")
+    p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
     p.add_argument("dirs", type=Path, nargs="+")
@@ -169,6 +183,28 @@ def swap_in(new: Path, out: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _overrides(args) -> dict | None:
+    """``--plant`` and every ``--set KEY=VALUE`` as one nested override table."""
+    from platoon.config import merge_tables
+    from platoon.schema import tomllib
+
+    over: dict = {"plant": args.plant} if args.plant else {}
+    for item in args.set:
+        key, sep, text = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts):
+            raise InputError(f"{item!r} is not KEY=VALUE (e.g. controller.topology="
+                             "leader-predecessor)", field="--set")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()  # a bare word: a string
+        for part in reversed(parts):
+            value = {part: value}
+        over = merge_tables(over, value)
+    return over or None
+
+
 def _cmd_run(args) -> int:
     import dataclasses
 
@@ -176,7 +212,7 @@ def _cmd_run(args) -> int:
     from platoon.preflight import blame_user, check_run
     from platoon.runner import simulate
 
-    over = {"plant": args.plant} if args.plant else None
+    over = _overrides(args)
     exp = load_experiment(args.experiment, over)
     out = _out_dir(args.out, exp.name, args.overwrite)
     check_run(exp, str(args.experiment), allow_large=args.allow_large)
@@ -198,14 +234,13 @@ def _cmd_run(args) -> int:
 
 
 def _summary(res) -> None:
-    from platoon.analysis import summary_row
+    from platoon.analysis import run_outcome, summary_row
 
     row = summary_row(res.metrics)
-    print(f"{res.path}: status {res.status}")
-    if res.status == "diverged":
-        d = res.metrics.get("diverged", {})
-        print(f"  diverged at t = {d.get('time_s', float('nan')):.4g} s, vehicle "
-              f"{d.get('vehicle')}: {d.get('reason')}; the metrics cover the run up to then")
+    outcome = run_outcome(res.metrics, _config_of(res.path), res.events)
+    print(f"{res.path}: status {res.status}. {outcome['text']}"
+          + ("" if outcome["complete"] else " (the figures below are partial)"))
+    if res.status == "diverged":  # no growth verdict from a run that blew up
         row = {k: v for k, v in row.items() if k != "growth"}
     for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
         if row.get(key) is not None:
@@ -214,15 +249,32 @@ def _summary(res) -> None:
         print(f"  report: {res.path / 'report.html'}")
 
 
+def _config_of(run_dir: Path) -> dict:
+    from platoon.schema import read_toml
+
+    try:
+        return read_toml(run_dir / "config.toml")
+    except InputError:
+        return {}
+
+
 def _cmd_compare(args) -> int:
     from platoon.compare import compare
 
-    over = {"plant": args.plant} if args.plant else None
+    over = _overrides(args)
     protocols = [p.strip() for p in args.controllers.split(",") if p.strip()]
     report = compare(args.experiment, protocols, args.out, overrides=over,
                      overwrite=args.overwrite, quiet=args.quiet, allow_large=args.allow_large)
     if not args.quiet:
         print(f"comparison report: {report}")
+    return 0
+
+
+def _cmd_check(args) -> int:
+    from platoon.check import check_experiment
+
+    over = {"plant": args.plant} if args.plant else None
+    print("\n".join(check_experiment(args.experiment, over).lines))
     return 0
 
 
@@ -260,6 +312,7 @@ def _cmd_sweep(args) -> int:
 COMMANDS = {
     "run": _cmd_run,
     "compare": _cmd_compare,
+    "check": _cmd_check,
     "report": _cmd_report,
     "paper": _cmd_paper,
     "sweep": _cmd_sweep,

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import difflib
 from pathlib import Path
 
-from platoon.config import PROTOCOL_NAMES, load_experiment
+from platoon.config import CONTROLLER_NAMES, load_experiment
 from platoon.errors import InputError
 from platoon.runner import simulate, with_protocol
 
@@ -30,18 +31,20 @@ def compare(
     from platoon.cli import _out_dir, replacing, swap_in
     from platoon.preflight import blame_user, check_run
 
-    bad = [p for p in protocols if p not in PROTOCOL_NAMES]
+    bad = [p for p in protocols if p not in CONTROLLER_NAMES]
     if bad or not protocols:
+        close = difflib.get_close_matches(bad[0], CONTROLLER_NAMES, n=1) if bad else []
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise InputError(
-            f"{','.join(bad) or '(empty)'!s} is not allowed; allowed: "
-            f"{', '.join(PROTOCOL_NAMES)} (comma-separated)",
+            f"{','.join(bad) or '(empty)'!s} is not allowed{hint}; allowed: "
+            f"{', '.join(CONTROLLER_NAMES)} (comma-separated)",
             field="--controllers",
         )
     if len(set(protocols)) != len(protocols):
         raise InputError(f"{','.join(protocols)} names a protocol twice", field="--controllers")
     exp = load_experiment(experiment, overrides)
     out = _out_dir(out, f"{exp.name}-compare", overwrite)
-    variants = [with_protocol(exp, p) for p in protocols]
+    variants = [with_protocol(exp, p, str(experiment)) for p in protocols]
     for variant in variants:
         check_run(variant, str(experiment), allow_large=allow_large)
     target, swap = replacing(out, overwrite)
@@ -55,7 +58,11 @@ def compare(
                 raise blame_user(exc, variant, str(experiment)) from None
             run_dirs.append(res.path)
             if not quiet:
-                print(f"{p}: {res.status}")
+                from platoon.analysis import run_outcome
+                from platoon.config import to_dict
+
+                outcome = run_outcome(res.metrics, to_dict(exp), res.events)
+                print(f"{p}: {res.status}. {outcome['text']}")
         from platoon.report import write_comparison_report
 
         report = write_comparison_report(run_dirs, target, labels=protocols, title=exp.name)

@@ -10,10 +10,12 @@ wrong type, out-of-range or inconsistent value with one :class:`~platoon.errors.
 Conventions
 -----------
 * Vehicle 0 is the leader, vehicle i follows i-1.  Positions are front bumpers along the route.
-* ``spacing_m[i]`` is the desired bumper-to-bumper gap of vehicle i to i-1 (constant spacing
-  policy); the controllers act on ``x - d_ref`` with ``d_ref_i = -sum_{k<=i} (spacing_k +
-  length_{k-1})``, so that ``(L_path (x - d_ref))_i = -e_i`` with the spacing error
-  ``e_i = gap_i - spacing_i``.
+* The desired bumper-to-bumper gap of vehicle i to i-1 is ``spacing_m[i]`` (``spacing_policy
+  = "constant"``) or ``standstill_m[i] + headway_s[i] * v_i`` (``"time-headway"``); the
+  spacing error is ``e_i = gap_i - desired gap_i``.  The controllers act on ``x - d_ref``
+  with ``d_ref_i = -sum_{k<=i} (g_k + length_{k-1})``, ``g`` the constant part of the gap
+  (``spacing_m``, or ``standstill_m``), so that with constant spacing
+  ``(L_path (x - d_ref))_i = -e_i``.
 * ``[controller.L1]`` is the inner operator (acting on positions) and ``[controller.L2]`` the
   outer one (acting on the velocity level): compositional ``u = -L2(v + L1 x) - d/dt L1 x``,
   naive serial ``u = -(L1 + L2) v - L2 L1 x`` and conventional ``u = -L2(v) - L1(x)``.
@@ -28,12 +30,33 @@ from typing import Literal
 
 import numpy as np
 
+from controllers.peers import ACCParams, PathCACCParams, PloegCACCParams
 from platoon.errors import InputError
 from platoon.schema import Loader, read_toml, to_toml_dict
 
 Number = float | tuple[float, ...]
 
-PROTOCOL_NAMES = ("compositional", "conventional", "naive")
+#: The paper's laws (built from the operators L1, L2).
+CONSENSUS_PROTOCOLS = ("compositional", "conventional", "naive")
+#: The peers platoons use today (``controllers.peers``), with their own parameter tables.
+PEER_PROTOCOLS = ("acc", "path-cacc", "ploeg-cacc")
+#: SUMO's own C++ drives the followers (SUMO plant only): its ACC and CACC car-following
+#: models, and the CC model (Plexe) running the same three peers as ``controllers.peers``.
+NATIVE_PROTOCOLS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc")
+PROTOCOL_NAMES = (*CONSENSUS_PROTOCOLS, *PEER_PROTOCOLS, *NATIVE_PROTOCOLS)
+#: The spacing policy each protocol is designed for; another one is refused (``platoon
+#: compare`` gives each controller its own).
+PROTOCOL_POLICY = {"compositional": "constant", "conventional": "constant", "naive": "constant",
+                   "path-cacc": "constant", "acc": "time-headway", "ploeg-cacc": "time-headway",
+                   "cc-path-cacc": "constant", "cc-acc": "time-headway",
+                   "cc-ploeg-cacc": "time-headway", "sumo-acc": "time-headway",
+                   "sumo-cacc": "time-headway"}
+#: The peer law (and parameter table) a CC-model controller runs.
+CC_PEER = {"cc-acc": "acc", "cc-path-cacc": "path-cacc", "cc-ploeg-cacc": "ploeg-cacc"}
+#: What ``platoon compare --controllers`` accepts: the protocols (at the file's operators,
+#: order 2) and ``compositional-3``, the lag-aware third-order compositional law
+#: (``controller.order = 3``; ``[controller.L3]`` defaults to the file's L2).
+CONTROLLER_NAMES = (*PROTOCOL_NAMES, "compositional-3")
 TOPOLOGIES = ("predecessor", "bidirectional", "lookahead", "leader-predecessor", "custom")
 OPERATOR_KINDS = ("linear", "saturated", "time-varying", "delayed", "gps")
 LEADER_PROFILES = ("constant", "step", "sinusoid", "chirp", "braking", "csv", "traffic")
@@ -61,8 +84,10 @@ class PlatoonSpec:
     length_m: Number = 5.0
     accel_max_mps2: Number = 2.5
     decel_max_mps2: Number = 6.0
-    spacing_policy: Literal["constant"] = "constant"
+    spacing_policy: Literal["constant", "time-headway"] = "constant"
     spacing_m: Number = 10.0
+    headway_s: Number = 1.0
+    standstill_m: Number = 2.0
     min_gap_m: float = 2.5
     ids: tuple[str, ...] | None = None
 
@@ -128,15 +153,33 @@ class OperatorSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Protocol, topology and the two operators."""
+    """Protocol, topology and the operators.
+
+    ``order = 3`` (compositional only) is the paper's n-th order construction for vehicles
+    with a first-order actuator lag ``tau a' = u - a`` (state position, speed, acceleration):
+    the closed loop ``(d/dt + L3)(d/dt + L2)(d/dt + L1) x = 0`` asks for a jerk ``j``, which
+    the command ``u = a + tau j`` realises; ``[controller.L3]`` is the outermost operator.
+    """
 
     protocol: Literal[PROTOCOL_NAMES] = "compositional"  # type: ignore[valid-type]
     topology: Literal[TOPOLOGIES] = "predecessor"  # type: ignore[valid-type]
+    order: int = 2
     lookahead: int = 2
     leader_weight: float = 1.0
     edges: tuple[tuple[float, ...], ...] | None = None
     L1: OperatorSpec = field(default_factory=OperatorSpec)
     L2: OperatorSpec = field(default_factory=OperatorSpec)
+    L3: OperatorSpec | None = None
+    #: Parameters of the peer laws (``controllers.peers``; defaults: SUMO's CC model's),
+    #: written out for the protocol that runs.
+    acc: ACCParams | None = None
+    path_cacc: PathCACCParams | None = None
+    ploeg_cacc: PloegCACCParams | None = None
+
+    @property
+    def operator_labels(self) -> tuple[str, ...]:
+        """``("L1", "L2")``, or ``("L1", "L2", "L3")`` for order 3."""
+        return ("L1", "L2", "L3")[: self.order]
 
 
 @dataclass(frozen=True)
@@ -168,9 +211,20 @@ class SensingSpec:
 
 @dataclass(frozen=True)
 class ActuationSpec:
-    """Actuation: commands are saturated to the vehicle limits, then pass a first-order lag."""
+    """Actuation: commands are saturated to the vehicle limits, then pass a first-order lag
+    ``tau a' = u - a`` (on both sampled plants the discrete
+    :class:`platoon.plant.DiscreteLag`).
 
-    lag_s: float = 0.0
+    ``lag_s`` is a number (every follower) or a list of N (entry 0 is the leader's and must
+    equal ``leader_lag_s``); the leader's lag is separate and explicit, ``leader_lag_s``
+    (default 0: the leader realises its profile's acceleration as written).
+    """
+
+    lag_s: Number = 0.0
+    leader_lag_s: float = 0.0
+    #: ``exact``: alpha = exp(-h / tau) (the continuous lag sampled exactly); ``plexe``:
+    #: alpha = tau / (tau + h), the backward-Euler lag of SUMO's CC model (Plexe).
+    lag_model: Literal["exact", "plexe"] = "exact"
 
 
 @dataclass(frozen=True)
@@ -183,13 +237,26 @@ class IdealSpec:
 
 @dataclass(frozen=True)
 class SumoSpec:
-    """Where and how the platoon drives on SUMO (used when ``plant = "sumo"``)."""
+    """Where and how the platoon drives on SUMO (used when ``plant = "sumo"``).
+
+    The route: a shipped ``scenario`` (a name, or a directory relative to the experiment
+    file) or a user ``sumocfg``, with ``route`` (an id wherever SUMO defines it), ``edges``,
+    or ``from_edge``/``to_edge`` (+ ``via_edges``). ``lane`` is the first edge's lane (default:
+    the scenario's, else chosen from the connections); ``lanes`` pins lanes per edge id.
+    ``warmup_s`` and ``background_traffic`` override the scenario's; ``vtype`` and
+    ``leader_vtype`` are further SUMO vType attributes of the members and of the leader (e.g.
+    ``carFollowModel``, ``sigma``, ``tau``). Paths are relative to the experiment file.
+    """
 
     scenario: str = "highway"
     sumocfg: str | None = None
     route: str | None = None
     edges: tuple[str, ...] | None = None
+    from_edge: str | None = None
+    to_edge: str | None = None
+    via_edges: tuple[str, ...] = ()
     lane: int | None = None
+    lanes: dict[str, int] | None = None
     depart_pos_m: float | None = None
     speed_mode: int = 0
     lane_change_mode: int = 0
@@ -202,6 +269,10 @@ class SumoSpec:
     emission_output: bool = False
     log_emissions: bool = False
     extra_args: tuple[str, ...] = ()
+    warmup_s: float | None = None
+    background_traffic: bool | None = None
+    vtype: dict[str, str | float] | None = None
+    leader_vtype: dict[str, str | float] | None = None
 
 
 @dataclass(frozen=True)
@@ -438,6 +509,13 @@ def validate(exp: Experiment, file: str) -> None:
     spacing = per_vehicle(exp.platoon.spacing_m, n, "platoon.spacing_m", file)
     if np.any(spacing[1:] < 0):
         raise InputError("must be >= 0", file=file, field="platoon.spacing_m")
+    for name, strict in (("headway_s", True), ("standstill_m", False)):
+        arr = per_vehicle(getattr(exp.platoon, name), n, f"platoon.{name}", file)
+        if not np.all(np.isfinite(arr)) or np.any(arr[1:] <= 0 if strict else arr[1:] < 0):
+            raise InputError(f"{getattr(exp.platoon, name)!r} is not allowed; must be a finite "
+                             f"number {'>' if strict else '>='} 0 (the time-headway policy's "
+                             "gap is standstill_m + headway_s * speed)", file=file,
+                             field=f"platoon.{name}")
     _positive(file, "platoon.min_gap_m", exp.platoon.min_gap_m, allow_zero=True)
     if exp.platoon.ids is not None:
         if len(exp.platoon.ids) != n:
@@ -473,7 +551,54 @@ def validate(exp: Experiment, file: str) -> None:
     if lead.frequency_end_hz is not None:
         _positive(file, "leader.frequency_end_hz", lead.frequency_end_hz)
     ctl = exp.controller
-    for label in ("L1", "L2"):
+    if ctl.order not in (2, 3):
+        raise InputError(f"{ctl.order!r} is not allowed; 2 (double integrators) or 3 (with "
+                         "first-order actuator lag, compositional only)", file=file,
+                         field="controller.order")
+    if ctl.order == 3:
+        if ctl.protocol != "compositional":
+            raise InputError(f"order 3 is the compositional law's n-th order construction; "
+                             f"protocol {ctl.protocol!r} is second order (use order = 2)",
+                             file=file, field="controller.order")
+        if ctl.L3 is None:
+            raise InputError("order 3 needs the outermost operator [controller.L3] (e.g. "
+                             "kind = \"linear\")", file=file, field="controller.L3")
+    elif ctl.L3 is not None:
+        raise InputError("[controller.L3] is used only with controller.order = 3", file=file,
+                         field="controller.L3")
+    if ctl.protocol in NATIVE_PROTOCOLS:
+        if exp.plant != "sumo":
+            raise InputError(f"{ctl.protocol!r} is SUMO's own C++ driving the followers; it "
+                             "runs on plant = 'sumo' only (its Python twin on the ideal plant "
+                             f"is {CC_PEER.get(ctl.protocol, 'not available')!r})", file=file,
+                             field="controller.protocol")
+        if ctl.protocol.startswith("cc-") and exp.actuation.lag_model != "plexe":
+            raise InputError(f"{ctl.protocol!r}: the CC model's engine is Plexe's first-order "
+                             "lag (alpha = h / (tau + h)); set actuation.lag_model = 'plexe' "
+                             "so the file says what runs", file=file,
+                             field="actuation.lag_model")
+    want = PROTOCOL_POLICY[ctl.protocol]
+    if exp.platoon.spacing_policy != want:
+        raise InputError(
+            f"protocol {ctl.protocol!r} is designed for spacing_policy = {want!r}, not "
+            f"{exp.platoon.spacing_policy!r}; set platoon.spacing_policy = {want!r} "
+            "(platoon compare gives each controller its own policy)", file=file,
+            field="platoon.spacing_policy")
+    for name in PEER_PROTOCOLS:
+        table = name.replace("-", "_")
+        params = getattr(ctl, table)
+        if params is not None:
+            for key, value in dataclasses.asdict(params).items():
+                zero_ok = key == "cruise_speed_mps"
+                if value < 0 or (value == 0 and not zero_ok):
+                    raise InputError(f"{value!r} is not allowed; must be a finite number "
+                                     f"{'>=' if zero_ok else '>'} 0", file=file,
+                                     field=f"controller.{table}.{key}")
+            if name == "path-cacc" and params.xi < 1:
+                raise InputError(f"{params.xi!r} is not allowed; PATH's damping ratio must be "
+                                 ">= 1 (sqrt(xi^2 - 1))", file=file,
+                                 field="controller.path_cacc.xi")
+    for label in ctl.operator_labels:
         op: OperatorSpec = getattr(ctl, label)
         f = f"controller.{label}"
         _positive(file, f"{f}.gain", op.gain)
@@ -532,7 +657,21 @@ def validate(exp: Experiment, file: str) -> None:
         _multiple_of_step(file, "comms.beacon_interval_s", com.beacon_interval_s, exp.step_s)
     _positive(file, "sensing.position_noise_m", exp.sensing.position_noise_m, allow_zero=True)
     _positive(file, "sensing.speed_noise_mps", exp.sensing.speed_noise_mps, allow_zero=True)
-    _positive(file, "actuation.lag_s", exp.actuation.lag_s, allow_zero=True)
+    act = exp.actuation
+    _positive(file, "actuation.leader_lag_s", act.leader_lag_s, allow_zero=True)
+    lag = per_vehicle(act.lag_s, n, "actuation.lag_s", file)
+    if np.any(lag < 0) or not np.all(np.isfinite(lag)):
+        raise InputError(f"{act.lag_s!r} is not allowed; every lag must be a finite number "
+                         ">= 0 s", file=file, field="actuation.lag_s")
+    if np.ndim(act.lag_s) == 1 and lag[0] != act.leader_lag_s:
+        raise InputError(f"entry 0 ({lag[0]!r}) is the leader's lag, which is "
+                         f"actuation.leader_lag_s = {act.leader_lag_s!r}; give the same value "
+                         "there or a single number for the followers", file=file,
+                         field="actuation.lag_s")
+    if ctl.order == 3 and np.any(lag[1:] <= 0):
+        raise InputError(f"{act.lag_s!r}: order 3 commands u = a + tau * jerk for a first-order "
+                         "actuator lag, so every follower needs a lag > 0 s", file=file,
+                         field="actuation.lag_s")
     if exp.output.log_every < 1:
         raise InputError(f"{exp.output.log_every!r} must be >= 1", file=file,
                          field="output.log_every")
@@ -560,6 +699,8 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         accel_max_mps2=vec(p.accel_max_mps2, "platoon.accel_max_mps2"),
         decel_max_mps2=vec(p.decel_max_mps2, "platoon.decel_max_mps2"),
         spacing_m=vec(p.spacing_m, "platoon.spacing_m"),
+        headway_s=vec(p.headway_s, "platoon.headway_s"),
+        standstill_m=vec(p.standstill_m, "platoon.standstill_m"),
         ids=p.ids if p.ids is not None else tuple(f"platoon.{i}" for i in range(n)),
     )
     ini = exp.initial
@@ -571,7 +712,7 @@ def resolve(exp: Experiment, file: str) -> Experiment:
     )
     ctl = exp.controller
     ops = {}
-    for k, label in enumerate(("L1", "L2")):
+    for k, label in enumerate(ctl.operator_labels):
         op: OperatorSpec = getattr(ctl, label)
         if op.kind == "time-varying" and (op.omega is None or op.phi is None):
             seed = op.seed if op.seed is not None else exp.seed * 1000 + k
@@ -587,6 +728,13 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         if op.kind == "gps" and op.seed is None:
             op = dataclasses.replace(op, seed=exp.seed * 1000 + 10 + k)
         ops[label] = op
+    peer = CC_PEER.get(ctl.protocol, ctl.protocol)
+    if peer in PEER_PROTOCOLS:
+        key = peer.replace("-", "_")
+        if getattr(ctl, key) is None:
+            defaults = {"acc": ACCParams, "path_cacc": PathCACCParams,
+                        "ploeg_cacc": PloegCACCParams}[key]()
+            ops[key] = defaults
     controller = dataclasses.replace(ctl, **ops)
     comms = exp.comms
     comms = dataclasses.replace(
@@ -594,8 +742,12 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         beacon_interval_s=comms.beacon_interval_s or exp.step_s,
         seed=comms.seed if comms.seed is not None else exp.seed * 1000 + 100,
     )
+    act = exp.actuation
+    lag = per_vehicle(act.lag_s, n, "actuation.lag_s", file).copy()
+    lag[0] = act.leader_lag_s
+    actuation = dataclasses.replace(act, lag_s=tuple(float(v) for v in lag))
     return dataclasses.replace(exp, platoon=platoon, initial=initial, controller=controller,
-                               comms=comms)
+                               comms=comms, actuation=actuation)
 
 
 def to_dict(exp: Experiment) -> dict:
@@ -603,23 +755,36 @@ def to_dict(exp: Experiment) -> dict:
     return to_toml_dict(exp)
 
 
+def spacing_policy(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """``(g, h)`` of the spacing policy: the desired gap of vehicle i is ``g_i + h_i v_i``
+    (constant spacing: ``g = spacing_m``, ``h = 0``; time headway: ``g = standstill_m``,
+    ``h = headway_s``)."""
+    p = exp.platoon
+    if p.spacing_policy == "time-headway":
+        return np.asarray(p.standstill_m, float), np.asarray(p.headway_s, float)
+    return np.asarray(p.spacing_m, float), np.zeros(exp.n)
+
+
 def desired_offsets(exp: Experiment) -> np.ndarray:
-    """Formation offsets d_ref (leader at 0): ``d_i = d_{i-1} - length_{i-1} - spacing_i``."""
+    """Formation offsets d_ref (leader at 0): ``d_i = d_{i-1} - length_{i-1} - g_i`` with
+    ``g`` the constant part of the desired gap (:func:`spacing_policy`)."""
     lengths = np.asarray(exp.platoon.length_m, float)
-    spacing = np.asarray(exp.platoon.spacing_m, float)
+    gap0, _ = spacing_policy(exp)
     step = np.zeros(exp.n)
-    step[1:] = lengths[:-1] + spacing[1:]
+    step[1:] = lengths[:-1] + gap0[1:]
     return -np.cumsum(step)
 
 
 def initial_state(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
     """Initial front-bumper positions (route coordinates) and speeds of all members."""
     ini = exp.initial
+    v = np.asarray(ini.speeds_mps if ini.speeds_mps is not None else ini.speed_mps, float)
     if ini.positions_m is not None:
         x = np.asarray(ini.positions_m, float)
     else:
         err = np.asarray(ini.spacing_error_m, float).copy()
+        _, headway = spacing_policy(exp)
+        err[1:] += headway[1:] * v[1:]  # time headway: the gap at the initial speed
         err[0] = 0.0
         x = ini.leader_position_m + desired_offsets(exp) - np.cumsum(err)
-    v = np.asarray(ini.speeds_mps if ini.speeds_mps is not None else ini.speed_mps, float)
     return x, v

@@ -11,7 +11,15 @@ import warnings
 import numpy as np
 
 import controllers as ctl
-from platoon.config import Experiment, OperatorSpec, desired_offsets
+from controllers import peers
+from platoon.config import (
+    NATIVE_PROTOCOLS,
+    PEER_PROTOCOLS,
+    Experiment,
+    OperatorSpec,
+    desired_offsets,
+    spacing_policy,
+)
 from platoon.errors import InputError
 from platoon.leader import LeaderProfile
 
@@ -69,16 +77,23 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
     :class:`~platoon.errors.InputError` naming the file and the ``controller`` field.
     """
     c = exp.controller
+    if c.protocol in PEER_PROTOCOLS:
+        return build_peer(exp, file)
+    if c.protocol in NATIVE_PROTOCOLS:
+        return NativeDriven(exp.n)
+    specs = [getattr(c, label) for label in c.operator_labels]
     try:
         graph = build_graph(exp)
-        l1 = build_operator(c.L1, graph, exp, leader)
-        l2 = build_operator(c.L2, graph, exp, leader)
-        cls = ctl.PROTOCOLS[c.protocol]
-        protocol = cls(l1, l2, offsets=desired_offsets(exp))
+        ops = [build_operator(spec, graph, exp, leader) for spec in specs]
+        if c.order == 3:
+            protocol = ctl.LagCompensated(*ops, lag_s=np.asarray(exp.actuation.lag_s),
+                                          offsets=desired_offsets(exp))
+        else:
+            protocol = ctl.PROTOCOLS[c.protocol](*ops, offsets=desired_offsets(exp))
     except ctl.ControllerError as exc:
         raise InputError(str(exc), file=file, field="controller") from None
-    delayed = [f"{name} ({spec.kind})" for name, op, spec in (("L1", l1, c.L1), ("L2", l2, c.L2))
-               if op.delayed]
+    delayed = [f"{name} ({spec.kind})" for name, op, spec in
+               zip(c.operator_labels, ops, specs, strict=True) if op.delayed]
     if exp.comms.enabled and delayed:
         warnings.warn(
             f"{file}: controller.{', '.join(delayed)} models its own delay: it reads delayed "
@@ -88,3 +103,44 @@ def build_protocol(exp: Experiment, leader: LeaderProfile, file: str = "<experim
             stacklevel=2,
         )
     return protocol
+
+
+def build_peer(exp: Experiment, file: str = "<experiment>"):
+    """One of :data:`controllers.peers.PEERS` with the experiment's spacing policy and its
+    parameter table (``[controller.acc]``, ``[controller.path_cacc]``,
+    ``[controller.ploeg_cacc]``)."""
+    c = exp.controller
+    offsets = desired_offsets(exp)
+    _, headway = spacing_policy(exp)
+    limits = (-np.asarray(exp.platoon.decel_max_mps2, float),
+              np.asarray(exp.platoon.accel_max_mps2, float))
+    try:
+        if c.protocol == "acc":
+            return peers.ACC(exp.n, offsets, headway, c.acc, limits, exp.step_s)
+        if c.protocol == "path-cacc":
+            return peers.PathCACC(exp.n, offsets, c.path_cacc, limits, exp.step_s)
+        return peers.PloegCACC(exp.n, offsets, headway, exp.step_s, c.ploeg_cacc, limits)
+    except ctl.ControllerError as exc:
+        raise InputError(str(exc), file=file, field="controller") from None
+
+
+class NativeDriven:
+    """The 'law' of a SUMO-native controller: SUMO's C++ drives the followers, so every
+    follower's command is NaN (not commanded); the leader is the runner's business."""
+
+    order = 2
+    operators: tuple = ()
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._u = np.full(n, np.nan)
+
+    def accel(self, t: float, x: np.ndarray, v: np.ndarray, link=None) -> np.ndarray:
+        """NaN for every vehicle."""
+        return self._u.copy()
+
+    def record(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
+        """Nothing to remember."""
+
+    def reset(self) -> None:
+        """Nothing to forget."""

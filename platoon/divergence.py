@@ -54,7 +54,7 @@ def _first_bad(name: str, values: np.ndarray, limit: float, unit: str) -> tuple[
 
 
 def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
-               command_mps2: np.ndarray, spacing_error_m: np.ndarray | None = None
+               command_mps2: np.ndarray | None, spacing_error_m: np.ndarray | None = None
                ) -> Divergence | None:
     """The first sign of divergence in one step, or ``None``.
 
@@ -63,7 +63,8 @@ def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
     time_s : the time the step starts.
     position_m, speed_mps : the state the step ends in, shape (n,).
     command_mps2 : the law's (unsaturated) command over the step, shape (n,); the
-        leader's entry is ignored.
+        leader's entry is ignored. ``None`` when no Python law commands the followers
+        (SUMO-native controllers: their commands are NaN by design).
     spacing_error_m : optional, shape (n,) (non-finite entries, unknown gaps, are ignored).
 
     Returns
@@ -75,7 +76,7 @@ def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
     """
     pos = np.asarray(position_m, dtype=float)
     speed = np.asarray(speed_mps, dtype=float)
-    command = np.asarray(command_mps2, dtype=float)
+    command = np.zeros(0) if command_mps2 is None else np.asarray(command_mps2, dtype=float)
     # fast path (every step of every run): a NaN makes a max compare False
     if (np.isfinite(pos.sum()) and np.abs(speed).max() <= RUNAWAY_SPEED_MPS
             and (command.size < 2 or np.abs(command[1:]).max() <= RUNAWAY_COMMAND_MPS2)
@@ -86,7 +87,8 @@ def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
         i = int(np.flatnonzero(~np.isfinite(pos))[0])
         return Divergence(time_s, i, f"position is {float(pos[i])!r}")
     cmd = command.copy()
-    cmd[0] = 0.0  # the leader follows its profile (NaN when SUMO drives it)
+    if cmd.size:
+        cmd[0] = 0.0  # the leader follows its profile (NaN when SUMO drives it)
     checks = [("speed", speed, RUNAWAY_SPEED_MPS, "m/s"),
               ("command", cmd, RUNAWAY_COMMAND_MPS2, "m/s^2")]
     if spacing_error_m is not None:

@@ -19,8 +19,63 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: ``policy(time_s, position_m, speed_mps) -> accel_mps2`` (shape (N,) each).
-Policy = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+#: ``policy(time_s, position_m, speed_mps, accel_mps2) -> command_mps2`` (shape (N,) each);
+#: ``accel_mps2`` is the acceleration the actuators are realising (the lag state).
+Policy = Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+class DiscreteLag:
+    """First-order actuator lag ``tau a' = u - a`` as both sampled plants realise it.
+
+    The acceleration realised over step k (held constant over it, as SUMO's ballistic update
+    does) is
+
+        a_k = alpha a_{k-1} + (1 - alpha) u_k,     alpha = exp(-h / tau),
+
+    the exact response of the continuous lag sampled at the step ends, applied from the step
+    that commands it; ``tau = 0`` gives ``a_k = u_k`` (no lag).  Vehicles have their own
+    ``tau`` (the leader's lag is separate: ``actuation.leader_lag_s``).  The ideal ``zoh``
+    plant and the SUMO plant share this class, which is why they agree to rounding with lag as
+    without; the ``rk4`` plant integrates the continuous lag instead.
+
+    ``model = "plexe"`` is the engine of SUMO's CC model (Plexe's ``FirstOrderLagModel``)
+    instead, the backward-Euler coefficient ``alpha = tau / (tau + h)`` (0.833 against 0.819
+    for tau = 0.5 s, h = 0.1 s), so that the Python peers and the CC model share one
+    actuator.  (Both clip the command to the vehicle's limits before the lag: the CC model
+    through its speed bounds ``v +- accel dt``, then once more the lag's output, a no-op
+    for a convex combination of values inside the limits.)
+
+    Parameters
+    ----------
+    lag_s : ndarray (N,)
+        Time constants tau >= 0 [s].
+    step_s : float
+    model : {"exact", "plexe"}
+    """
+
+    def __init__(self, lag_s: np.ndarray, step_s: float, model: str = "exact") -> None:
+        tau = np.asarray(lag_s, float)
+        self.lag_s = tau
+        self.model = model
+        self.active = bool((tau > 0).any())
+        safe = np.where(tau > 0, tau, 1.0)
+        if model == "plexe":  # SUMO's CC model: a_k = h/(tau+h) u_k + tau/(tau+h) a_{k-1}
+            self.alpha = np.where(tau > 0, safe / (safe + step_s), 0.0)
+        else:
+            self.alpha = np.where(tau > 0, np.exp(-step_s / safe), 0.0)
+        self.a = np.zeros(tau.shape)
+
+    def reset(self, a: np.ndarray) -> None:
+        """Set the realised acceleration (e.g. the one measured at control start)."""
+        self.a = np.array(a, float)
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """The acceleration realised over this step for the command ``u``; advances the lag."""
+        if not self.active:
+            self.a = np.array(u, float)
+        else:
+            self.a = self.alpha * self.a + (1.0 - self.alpha) * u
+        return self.a
 
 
 @dataclass(frozen=True)
@@ -56,7 +111,8 @@ class Event:
 
     ``kind`` is one of ``collision``, ``teleport``, ``arrival``, ``removal`` (also of
     background vehicles cleared from the platoon's start), ``emergency-brake``,
-    ``speed-override``, ``cut-in`` (an outside vehicle between two members), ``member-lost``,
+    ``speed-override``, ``cut-in`` (an outside vehicle between two members; ``other`` names it)
+    and ``cut-out`` (it has left), ``member-lost``,
     ``insertion``.
     """
 

@@ -215,6 +215,12 @@ def check_road(exp: Experiment, file: str) -> None:
         road = _read_road(setup)
     except InputError as exc:
         raise _readdress(exc, exp, file) from None
+    for edge, lane, length in zip(road.edges, road.lanes, road.lane_lengths, strict=False):
+        if not (math.isfinite(length) and length > 0):
+            raise InputError(
+                f"lane {lane} of edge {edge!r} has length = {length!r} m; a lane length must "
+                "be a finite number > 0 (rebuild the network with netconvert)",
+                file=str(road.net_file or setup.sumocfg), field=f"edge {edge!r}")
     lead = float(setup.initial_positions_m[0])
     if lead >= road.length_m:
         given = exp.sumo.depart_pos_m is not None
@@ -254,8 +260,9 @@ def with_partial_outputs(setup):
 
 
 #: SUMO plant fields -> the experiment field a user changes to fix them.
-_PLANT_FIELDS = {"initial_positions_m": "initial", "depart_pos_m": "sumo.depart_pos_m",
-                 "route": "sumo.route", "edges": "sumo.edges", "lane": "sumo.lane"}
+_PLANT_FIELDS = {"initial_positions_m": "initial", "initial_speeds_mps": "initial.speed_mps",
+                 "depart_pos_m": "sumo.depart_pos_m", "route": "sumo.route",
+                 "edges": "sumo.edges", "lane": "sumo.lane"}
 
 
 def blame_user(exc: InputError, exp: Experiment, file: str) -> InputError:
@@ -274,5 +281,6 @@ def blame_user(exc: InputError, exp: Experiment, file: str) -> InputError:
         field = "sumo.extra_args"
     else:
         field = "sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario"
-    message = f"{first} (SUMO file {exc.file})" + (f"\n{rest}" if rest else "")
+    where = f"SUMO file {exc.file}" + (f", plant field {exc.field}" if exc.field else "")
+    message = f"{first} ({where})" + (f"\n{rest}" if rest else "")
     return InputError(message, file=file, field=field)

@@ -17,10 +17,21 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from controllers.peers import CC_STANDSTILL_M, DEFAULT_HEADWAY_S
 from platoon import __version__
 from platoon import rundir as rd
-from platoon.comms import Sensing, V2VLink
-from platoon.config import Experiment, initial_state, load_experiment, to_dict
+from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
+from platoon.config import (
+    CC_PEER,
+    PROTOCOL_POLICY,
+    Experiment,
+    desired_offsets,
+    experiment_from_dict,
+    initial_state,
+    load_experiment,
+    spacing_policy,
+    to_dict,
+)
 from platoon.control import build_protocol
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
@@ -54,13 +65,14 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
     x0, v0 = initial_state(exp)
     if exp.plant == "ideal":
         leader_state = None
-        if exp.actuation.lag_s == 0:
+        if exp.actuation.leader_lag_s == 0:
             prof = leader_profile(exp)
             leader_state = lambda t: (x0[0] + prof.distance(t), prof.speed(t))  # noqa: E731
         return IdealPlant(
             x0, v0, np.asarray(exp.platoon.length_m), exp.step_s,
-            integrator=exp.ideal.integrator, lag_s=exp.actuation.lag_s,
+            integrator=exp.ideal.integrator, lag_s=np.asarray(exp.actuation.lag_s, float),
             leader_state=leader_state, ids=tuple(exp.platoon.ids),
+            lag_model=exp.actuation.lag_model,
         )
     from platoon.preflight import with_partial_outputs
     from platoon.sumo import SumoPlant
@@ -70,18 +82,21 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
 
 
 def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
-    """The leader's acceleration command at time ``t`` given its current speed.
+    """The leader's acceleration command at time ``t``: its profile's, as written.
 
     A sampled plant (SUMO, ideal ``zoh``) holds the command over the step, so the leader is
-    commanded the acceleration that brings it exactly onto its profile speed at the end of
-    the step.  The ``rk4`` plant evaluates the profile's own derivative at every stage (and
-    resets the leader onto its profile at step ends)."""
+    commanded the profile's mean acceleration over the step, ``(v_L(t + h) - v_L(t)) / h``
+    (the profile's own acceleration wherever it is constant over the step): with no leader
+    lag its speed follows the profile at every step end.  It is not a speed tracker: the
+    leader's measured speed does not enter, so the disturbance is the one the file
+    describes.  The ``rk4`` plant evaluates the profile's own derivative at every stage (and,
+    without leader lag, resets the leader onto its profile at step ends)."""
     if exp.leader.profile == "traffic":
-        return lambda t, v0: np.nan
+        return lambda t: np.nan
     if exp.plant == "ideal" and exp.ideal.integrator == "rk4":
-        return lambda t, v0: leader.accel(t)
+        return leader.accel
     h = exp.step_s
-    return lambda t, v0: (leader.speed(step_start[0] + h) - v0) / h
+    return lambda t: (leader.speed(step_start[0] + h) - leader.speed(step_start[0])) / h
 
 
 def simulate(
@@ -107,13 +122,19 @@ def simulate(
     nan_row = np.full(n, np.nan)
     lo = -np.asarray(exp.platoon.decel_max_mps2, float)
     hi = np.asarray(exp.platoon.accel_max_mps2, float)
-    spacing = np.asarray(exp.platoon.spacing_m, float)
+    spacing, headway = spacing_policy(exp)
     step_start = [0.0]
     lead_cmd = _leader_command(exp, leader, step_start)
     link = None
     if exp.comms.enabled:
         c = exp.comms
-        link = V2VLink(exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed)
+        link = V2VLink(n, exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed,
+                       offsets=desired_offsets(exp))
+    third = protocol.order == 3 or getattr(protocol, "uses_acceleration", False)
+    cut_ins = CutIns(spacing) if exp.plant == "sumo" else None
+    cut_link = CutInLink(cut_ins) if cut_ins is not None else None
+    if link is not None:
+        link.cut_ins = cut_ins
     sensing = Sensing(n, exp.sensing.position_noise_m, exp.sensing.speed_noise_mps, exp.seed)
     every = exp.output.log_every
     started = time.perf_counter()
@@ -130,22 +151,33 @@ def simulate(
                 raise
             rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
-                                         extra=tuple(snap.extra))
+                                         extra=tuple(snap.extra), headway_s=headway)
             raw = np.zeros(n)
-            first = [True]
+            last_u = None
+            sent = np.zeros(n) if link is not None else None  # the applied (saturated) command
+            floor = exp.plant == "sumo"  # SUMO's speeds stop at 0 (the ideal plant has none)
+            first = [True, True]
             noisy = sensing.active
 
-            def policy(t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-                v_leader = v[0]
+            def policy(t: float, x: np.ndarray, v: np.ndarray, acc: np.ndarray) -> np.ndarray:
                 if noisy:
                     x = x + sensing.dx
                     v = v + sensing.dv
-                a = protocol.accel(t, x, v, link=link)
-                u0 = lead_cmd(t, v_leader)
+                lk = link
+                if link is not None:
+                    link.at(t)
+                elif cut_ins is not None and cut_ins.active:
+                    lk = cut_link
+                if third:
+                    a = protocol.accel(t, x, v, link=lk, a=acc)
+                else:
+                    a = protocol.accel(t, x, v, link=lk)
+                u0 = lead_cmd(t)
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
                     # flags it saturated when outside [lo, hi])
                     first[0] = False
+                    first[1] = False
                     np.copyto(raw, a)
                     raw[0] = u0
                     if link is not None:
@@ -153,6 +185,11 @@ def simulate(
                 u = np.maximum(a, lo)
                 np.minimum(u, hi, out=u)
                 u[0] = u0
+                if sent is not None and not first[1]:
+                    first[1] = True
+                    np.copyto(sent, u)  # the command each vehicle's packets carry
+                    if floor:  # a car stops, it does not reverse: what it can ask for
+                        np.maximum(sent, -v / exp.step_s, out=sent)
                 return u
 
             bar = _progress(exp.steps, quiet, exp.name)
@@ -161,15 +198,21 @@ def simulate(
                     hook(k, snap)
                 t = snap.time_s
                 step_start[0] = t
+                x_meas, v_meas = snap.position_m, snap.speed_mps
+                if cut_ins is not None:
+                    cut_ins.update(snap.extra)
                 if noisy:
                     sensing.begin_step()
-                    protocol.record(t, snap.position_m + sensing.dx, snap.speed_mps + sensing.dv)
+                    x_meas, v_meas = x_meas + sensing.dx, v_meas + sensing.dv
+                if third:
+                    protocol.record(t, x_meas, v_meas, snap.accel_mps2)
                 else:
-                    protocol.record(t, snap.position_m, snap.speed_mps)
+                    protocol.record(t, x_meas, v_meas)
                 if link is not None:
-                    link.begin_step(k)
+                    link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
                 new = plant.advance(policy)
+                last_u = sent
                 if k % every == 0:
                     logger.log(t, snap.position_m, snap.speed_mps,
                                new.accel_mps2 if new is not None else nan_row, raw,
@@ -203,8 +246,12 @@ def simulate(
         platoon_version=__version__,
         sumo_version=getattr(plant, "version", None) or None,
         diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
+        comms=link.stats() if link is not None else None,
     )
     metrics = {k: v for k, v in metrics.items() if v is not None}
+    from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
+
+    metrics["outcome"] = run_outcome(metrics, to_dict(exp), pd.read_csv(out_dir / rd.EVENTS))
     rd.write_json(out_dir / rd.METRICS, metrics)
     if exp.output.report:
         _report(out_dir)
@@ -214,10 +261,12 @@ def simulate(
 def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
               exp: Experiment):
     """The divergence of the step that started at ``t`` (recorded as an event), or None."""
+    from platoon.config import NATIVE_PROTOCOLS
     from platoon.divergence import divergence
     from platoon.plant import Event
 
-    found = divergence(t, new.position_m, new.speed_mps, raw, new.gap_m - spacing)
+    law = None if exp.controller.protocol in NATIVE_PROTOCOLS else raw  # SUMO's: NaN
+    found = divergence(t, new.position_m, new.speed_mps, law, new.gap_m - spacing)
     if found is not None:
         who = exp.platoon.ids[found.vehicle]
         plant.events.append(Event(float(t), "diverged", who, "", found.reason))
@@ -275,7 +324,33 @@ def run_experiment(
     return simulate(exp, Path(out_dir), file=file, quiet=quiet)
 
 
-def with_protocol(exp: Experiment, protocol: str) -> Experiment:
-    """The same experiment with another protocol (``platoon compare``)."""
-    ctl = dataclasses.replace(exp.controller, protocol=protocol)
-    return dataclasses.replace(exp, controller=ctl, name=f"{exp.name}-{protocol}")
+#: Default time headway of SUMO's own ACC and CACC car-following models (their ``tau``) [s].
+SUMO_MODEL_HEADWAY_S = 1.0
+
+
+def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") -> Experiment:
+    """The same experiment under another controller of
+    :data:`platoon.config.CONTROLLER_NAMES` (``platoon compare``), validated again."""
+    c = exp.controller
+    if protocol == "compositional-3":
+        ctl = dataclasses.replace(c, protocol="compositional", order=3, L3=c.L3 or c.L2)
+    else:
+        ctl = dataclasses.replace(c, protocol=protocol, order=2, L3=None)
+    name = ctl.protocol
+    platoon = exp.platoon
+    want = PROTOCOL_POLICY[name]
+    if platoon.spacing_policy != want:
+        # each controller with its own spacing policy: a time-headway peer gets its own
+        # default headway (SUMO's CC model's, or its ACC/CACC models') and a 2 m standstill
+        if want == "time-headway":
+            headway = DEFAULT_HEADWAY_S.get(CC_PEER.get(name, name), SUMO_MODEL_HEADWAY_S)
+            platoon = dataclasses.replace(platoon, spacing_policy=want, headway_s=headway,
+                                          standstill_m=CC_STANDSTILL_M)
+        else:
+            platoon = dataclasses.replace(platoon, spacing_policy=want)
+    actuation = exp.actuation
+    if name.startswith("cc-"):  # the CC model's engine is Plexe's lag
+        actuation = dataclasses.replace(actuation, lag_model="plexe")
+    new = dataclasses.replace(exp, controller=ctl, platoon=platoon, actuation=actuation,
+                              name=f"{exp.name}-{protocol}")
+    return experiment_from_dict(to_dict(new), file=file)

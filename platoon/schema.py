@@ -53,6 +53,8 @@ def _type_name(tp: Any) -> str:
         return f"a list of {_type_name(inner)}"
     if origin is typing.Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is dict:
+        return f"a table of {_type_name(typing.get_args(tp)[1])}"
     if tp is type(None):
         return "absent"
     if dataclasses.is_dataclass(tp):
@@ -103,6 +105,9 @@ class Loader:
         origin = typing.get_origin(tp)
         if origin in (Union, types.UnionType):
             args = typing.get_args(tp)
+            real = [a for a in args if a is not type(None)]
+            if len(real) == 1 and dataclasses.is_dataclass(real[0]):
+                return self.convert(real[0], value, field)  # an optional table: its own errors
             errors = []
             for arg in args:
                 if arg is type(None):
@@ -126,6 +131,12 @@ class Loader:
             if not isinstance(value, list):
                 raise self.error(field, f"expected {_type_name(tp)}, got {value!r}")
             return tuple(self.convert(inner, v, f"{field}[{i}]") for i, v in enumerate(value))
+        if origin is dict:
+            key_tp, value_tp = typing.get_args(tp)
+            if not isinstance(value, dict):
+                raise self.error(field, f"expected {_type_name(tp)}, got {value!r}")
+            return {self.convert(key_tp, k, field): self.convert(value_tp, v, _join(field, k))
+                    for k, v in value.items()}
         if dataclasses.is_dataclass(tp):
             return self.load(tp, value, field)
         if tp is float:

@@ -38,7 +38,7 @@ def test_diverging_law_stops_with_status_diverged(tmp_path, capsys, protocol, ga
     out = tmp_path / "o"
     code, stdout, _ = run_cli(["run", exp, "--out", out], capsys)
     assert code == 0
-    assert "status diverged" in stdout and "diverged at t =" in stdout
+    assert "status diverged" in stdout and "the law diverged" in stdout
     m = strict_load(out / "metrics.json")
     assert m["status"] == "diverged" and reason in m["diverged"]["reason"]
     t = m["diverged"]["time_s"]

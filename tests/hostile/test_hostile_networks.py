@@ -72,8 +72,8 @@ def test_user_network_runs(tmp_path, capsys, user_net):  # CLEAN: the happy path
 
 
 class TestNumericAttributes:
-    """Text or nonsense in a user network's numeric attributes. Fixed by issue 13, whose
-    sumolib reader replaces the hand-written one: flip these once it is merged."""
+    """Text or nonsense in a user network's numeric attributes: issue 13's sumolib reader
+    refuses text; a negative lane length is refused by the preflight road check."""
 
     def _run(self, tmp_path, capsys, user_net, old, new):
         net = user_net.parent / "highway.net.xml"
@@ -85,17 +85,14 @@ class TestNumericAttributes:
         code, _, err = run_cli(["run", exp, "--out", tmp_path / "o"], capsys)
         return code, err
 
-    @pytest.mark.xfail(strict=False, reason="fixed by issue 13's sumolib reader")
     def test_text_lane_length(self, tmp_path, capsys, user_net):
         code, err = self._run(tmp_path, capsys, user_net, 'length="4000.00"', 'length="long"')
         assert_refused(code, err, "highway.net.xml", "length", "long")
 
-    @pytest.mark.xfail(strict=False, reason="fixed by issue 13's sumolib reader")
     def test_text_from_lane(self, tmp_path, capsys, user_net):
         code, err = self._run(tmp_path, capsys, user_net, 'fromLane="1"', 'fromLane="one"')
-        assert_refused(code, err, "highway.net.xml", "fromLane", "one")
+        assert_refused(code, err, "highway.net.xml", "malformed network", "'one'")
 
-    @pytest.mark.xfail(strict=False, reason="fixed by issue 13's sumolib reader")
     def test_negative_lane_length(self, tmp_path, capsys, user_net):
         code, err = self._run(tmp_path, capsys, user_net, 'length="4000.00"',
                               'length="-4000.00"')
