@@ -153,7 +153,8 @@ def check_resources(exp: Experiment, file: str, *, allow_large: bool = False,
     return est
 
 
-def check_run(exp: Experiment, file: str, *, allow_large: bool = False) -> Estimate:
+def check_run(exp: Experiment, file: str, *, allow_large: bool = False,
+              roads: dict | None = None) -> Estimate:
     """Everything about one run that can be refused before it starts.
 
     The resource estimate, the leader profile (its CSV read and checked), the protocol (the
@@ -165,6 +166,7 @@ def check_run(exp: Experiment, file: str, *, allow_large: bool = False) -> Estim
     exp : a validated, resolved experiment.
     file : the experiment (or sweep) file named in messages.
     allow_large : override the resource limits.
+    roads : optional cache of roads already read (a sweep's runs share their network).
 
     Returns
     -------
@@ -181,7 +183,7 @@ def check_run(exp: Experiment, file: str, *, allow_large: bool = False) -> Estim
     leader = leader_profile(exp)
     build_protocol(exp, leader, file)
     if exp.plant == "sumo":
-        check_road(exp, file)
+        check_road(exp, file, roads)
     return est
 
 
@@ -190,7 +192,7 @@ _ROAD_FIELDS = {"route": "route", "edges": "edges", "lane": "lane",
                 "depart_pos_m": "depart_pos_m"}
 
 
-def check_road(exp: Experiment, file: str) -> None:
+def check_road(exp: Experiment, file: str, roads: dict | None = None) -> None:
     """The SUMO road of ``exp`` exists and holds the platoon (no libsumo).
 
     An error about a value the user set in ``[sumo]`` (route, edges, lane,
@@ -211,10 +213,18 @@ def check_road(exp: Experiment, file: str) -> None:
     if not setup.sumocfg.is_file():
         raise InputError(f"no such SUMO configuration: {setup.sumocfg}", file=file,
                          field="sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario")
-    try:
-        road = _read_road(setup)
-    except InputError as exc:
-        raise _readdress(exc, exp, file) from None
+    # the road depends on where the platoon drives, not on the platoon: read it once
+    key = repr([getattr(setup, f, None) for f in (
+        "sumocfg", "route_id", "route_edges", "lane", "from_edge", "to_edge", "via_edges",
+        "lane_overrides", "vclass")])
+    road = roads.get(key) if roads is not None else None
+    if road is None:
+        try:
+            road = _read_road(setup)
+        except InputError as exc:
+            raise _readdress(exc, exp, file) from None
+        if roads is not None:
+            roads[key] = road
     for edge, lane, length in zip(road.edges, road.lanes, road.lane_lengths, strict=False):
         if not (math.isfinite(length) and length > 0):
             raise InputError(

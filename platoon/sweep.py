@@ -533,7 +533,8 @@ def _preflight(exp: Any, file: str, allow_large: bool, cache: dict) -> None:
     preflight.check_resources(exp, file, allow_large=allow_large)
     key = _canonical({k: v for k, v in to_dict(exp).items() if k not in ("name", "seed")})
     if key not in cache:
-        preflight.check_run(exp, file, allow_large=allow_large)
+        preflight.check_run(exp, file, allow_large=allow_large,
+                            roads=cache.setdefault("roads", {}))
         cache[key] = True
 
 
