@@ -1,4 +1,5 @@
-"""The controllers platoons use today, beside the paper's laws: ACC, PATH CACC, Ploeg's CACC.
+"""The controllers platoons use today, beside the paper's laws: ACC, PATH CACC, Ploeg's CACC,
+the consensus CACC of Santini et al.
 
 Pure mathematics with the protocols' interface (:class:`controllers.SecondOrderProtocol`):
 ``accel(t, x, v, link=None, a=None)`` returns the commanded accelerations of all N vehicles
@@ -37,6 +38,9 @@ FloatArray = npt.NDArray[np.float64]
 
 __all__ = [
     "ACC",
+    "CONSENSUS_STANDSTILL_M",
+    "ConsensusCACC",
+    "ConsensusParams",
     "DEFAULT_HEADWAY_S",
     "PEERS",
     "ACCParams",
@@ -155,8 +159,10 @@ class PeerProtocol(ABC):
         """Commands of followers 1..N-1."""
 
 
-#: The CC model's default time headways (its ACC, Ploeg's CACC) [s].
-DEFAULT_HEADWAY_S = {"acc": 1.5, "ploeg-cacc": 0.5}
+#: The CC model's default time headways (its ACC, Ploeg's CACC, the consensus CACC) [s].
+DEFAULT_HEADWAY_S = {"acc": 1.5, "ploeg-cacc": 0.5, "consensus": 0.8}
+#: The CC model's standstill distance of its consensus CACC (hard-coded there) [m].
+CONSENSUS_STANDSTILL_M = 15.0
 
 
 @dataclass(frozen=True)
@@ -343,5 +349,67 @@ class PloegCACC(PeerProtocol):
         return self._held
 
 
+@dataclass(frozen=True)
+class ConsensusParams:
+    """The CC model's consensus gains (its matrices divided by its factor 1000): b 1.8,
+    k 0.08 to the leader and 0.86 to the predecessor (0.46 for the first follower, which
+    has only the leader); the policy's headway (0.8 s) and standstill (15 m)."""
+
+    b: float = 1.8
+    k_leader: float = 0.08
+    k_predecessor: float = 0.86
+    k_first: float = 0.46
+
+
+@final
+class ConsensusCACC(PeerProtocol):
+    """The consensus CACC of Santini, Salvi, Valente, Pescapè, Segata & Lo Cigno,
+    "A consensus-based approach for platooning with inter-vehicular communications and its
+    validation in realistic scenarios", IEEE Trans. Veh. Technol. 66(3), 2017, as SUMO's CC
+    model implements it: every follower listens to the leader and its predecessor,
+
+    ``u_i = -b (v_i - v_0) - (1 / d_i) sum_j k_ij (x_i - x_j + D_ij)``,
+    ``D_ij = sum_{k=j}^{i-1} (h v_0 + l_k + s_0)`` (the desired front-to-front distance),
+
+    ``d_i`` the number of neighbours, positions predicted to the time of actuation
+    ``t + dt`` with each vehicle's speed.  The gap it regulates is ``s_0 + h v_0``, the
+    *leader's* speed (the platoon's time-headway policy, with the own speed, agrees in steady
+    motion).  Defaults: the CC model's (b = 1.8, k = 0.08 / 0.86, h = 0.8 s, s_0 = 15 m).
+    """
+
+    signals = ("position", "speed")
+    uses_leader = True
+
+    def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike, step_s: float,
+                 params: ConsensusParams | None = None,
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> None:
+        super().__init__(n, offsets, accel_limits, step_s)
+        p = params or ConsensusParams()
+        self.params = p
+        for name in ("b", "k_leader", "k_predecessor", "k_first"):
+            _positive(name, getattr(p, name))
+        h = np.broadcast_to(np.asarray(headway_s, dtype=np.float64), (self.n,))
+        if not (np.isfinite(h[1:]).all() and (h[1:] > 0).all()) or np.ptp(h[1:]) > 0:
+            raise ControllerError(f"headway_s: one finite value > 0 for every follower, got "
+                                  f"{np.asarray(headway_s).tolist()!r}")
+        self.headway = float(h[-1])
+
+    def _law(self, t, xt, v, a, link, first):
+        p, h, dt = self.params, self.headway, self.step_s
+        i = np.arange(1, self.n)
+        xl = self._nbr(link, "position", xt, self.lead)
+        vl = self._nbr(link, "speed", v, self.lead)
+        xp = self._nbr(link, "position", xt, self.pred)
+        vp = self._nbr(link, "speed", v, self.pred)
+        own = xt[1:] + v[1:] * dt
+        lead_term = own - (xl + vl * dt) + i * h * vl
+        pred_term = own - (xp + vp * dt) + h * vl
+        k_lead = np.where(i == 1, p.k_first, p.k_leader)
+        k_pred = np.where(i == 1, 0.0, p.k_predecessor)
+        degree = np.where(i == 1, 1.0, 2.0)
+        return -p.b * (v[1:] - vl) - (k_lead * lead_term + k_pred * pred_term) / degree
+
+
 #: Peer laws by the names experiment files and ``platoon compare`` use.
-PEERS = {"acc": ACC, "path-cacc": PathCACC, "ploeg-cacc": PloegCACC}
+PEERS = {"acc": ACC, "path-cacc": PathCACC, "ploeg-cacc": PloegCACC,
+         "consensus": ConsensusCACC}

@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from controllers.peers import ACCParams, PathCACCParams, PloegCACCParams
+from controllers.peers import ACCParams, ConsensusParams, PathCACCParams, PloegCACCParams
 from platoon.errors import InputError
 from platoon.schema import Loader, read_toml, to_toml_dict
 
@@ -39,10 +39,11 @@ Number = float | tuple[float, ...]
 #: The paper's laws (built from the operators L1, L2).
 CONSENSUS_PROTOCOLS = ("compositional", "conventional", "naive")
 #: The peers platoons use today (``controllers.peers``), with their own parameter tables.
-PEER_PROTOCOLS = ("acc", "path-cacc", "ploeg-cacc")
+PEER_PROTOCOLS = ("acc", "path-cacc", "ploeg-cacc", "consensus")
 #: SUMO's own C++ drives the followers (SUMO plant only): its ACC and CACC car-following
 #: models, and the CC model (Plexe) running the same three peers as ``controllers.peers``.
-NATIVE_PROTOCOLS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc")
+NATIVE_PROTOCOLS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc",
+                    "cc-consensus")
 PROTOCOL_NAMES = (*CONSENSUS_PROTOCOLS, *PEER_PROTOCOLS, *NATIVE_PROTOCOLS)
 #: The spacing policy each protocol is designed for; another one is refused (``platoon
 #: compare`` gives each controller its own).
@@ -50,9 +51,11 @@ PROTOCOL_POLICY = {"compositional": "constant", "conventional": "constant", "nai
                    "path-cacc": "constant", "acc": "time-headway", "ploeg-cacc": "time-headway",
                    "cc-path-cacc": "constant", "cc-acc": "time-headway",
                    "cc-ploeg-cacc": "time-headway", "sumo-acc": "time-headway",
-                   "sumo-cacc": "time-headway"}
+                   "sumo-cacc": "time-headway", "consensus": "time-headway",
+                   "cc-consensus": "time-headway"}
 #: The peer law (and parameter table) a CC-model controller runs.
-CC_PEER = {"cc-acc": "acc", "cc-path-cacc": "path-cacc", "cc-ploeg-cacc": "ploeg-cacc"}
+CC_PEER = {"cc-acc": "acc", "cc-path-cacc": "path-cacc", "cc-ploeg-cacc": "ploeg-cacc",
+           "cc-consensus": "consensus"}
 #: What ``platoon compare --controllers`` accepts: the protocols (at the file's operators,
 #: order 2) and ``compositional-3``, the lag-aware third-order compositional law
 #: (``controller.order = 3``; ``[controller.L3]`` defaults to the file's L2).
@@ -161,6 +164,7 @@ class ControllerSpec:
     acc: ACCParams | None = None
     path_cacc: PathCACCParams | None = None
     ploeg_cacc: PloegCACCParams | None = None
+    consensus: ConsensusParams | None = None
 
     @property
     def operator_labels(self) -> tuple[str, ...]:
@@ -608,7 +612,7 @@ def resolve(exp: Experiment, file: str) -> Experiment:
         key = peer.replace("-", "_")
         if getattr(ctl, key) is None:
             defaults = {"acc": ACCParams, "path_cacc": PathCACCParams,
-                        "ploeg_cacc": PloegCACCParams}[key]()
+                        "ploeg_cacc": PloegCACCParams, "consensus": ConsensusParams}[key]()
             ops[key] = defaults
     controller = dataclasses.replace(ctl, **ops)
     comms = exp.comms

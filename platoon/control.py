@@ -119,6 +119,9 @@ def build_peer(exp: Experiment, file: str = "<experiment>"):
             return peers.ACC(exp.n, offsets, headway, c.acc, limits, exp.step_s)
         if c.protocol == "path-cacc":
             return peers.PathCACC(exp.n, offsets, c.path_cacc, limits, exp.step_s)
+        if c.protocol == "consensus":
+            return peers.ConsensusCACC(exp.n, offsets, headway, exp.step_s, c.consensus,
+                                       limits)
         return peers.PloegCACC(exp.n, offsets, headway, exp.step_s, c.ploeg_cacc, limits)
     except ctl.ControllerError as exc:
         raise InputError(str(exc), file=file, field="controller") from None

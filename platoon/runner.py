@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from controllers.peers import CC_STANDSTILL_M, DEFAULT_HEADWAY_S
+from controllers.peers import CC_STANDSTILL_M, CONSENSUS_STANDSTILL_M, DEFAULT_HEADWAY_S
 from platoon import __version__
 from platoon import rundir as rd
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
@@ -313,9 +313,11 @@ def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") ->
         # each controller with its own spacing policy: a time-headway peer gets its own
         # default headway (SUMO's CC model's, or its ACC/CACC models') and a 2 m standstill
         if want == "time-headway":
-            headway = DEFAULT_HEADWAY_S.get(CC_PEER.get(name, name), SUMO_MODEL_HEADWAY_S)
+            peer = CC_PEER.get(name, name)
+            headway = DEFAULT_HEADWAY_S.get(peer, SUMO_MODEL_HEADWAY_S)
+            standstill = CONSENSUS_STANDSTILL_M if peer == "consensus" else CC_STANDSTILL_M
             platoon = dataclasses.replace(platoon, spacing_policy=want, headway_s=headway,
-                                          standstill_m=CC_STANDSTILL_M)
+                                          standstill_m=standstill)
         else:
             platoon = dataclasses.replace(platoon, spacing_policy=want)
     actuation = exp.actuation

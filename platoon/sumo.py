@@ -128,9 +128,12 @@ LEADER_MODES = ("commanded", "traffic")
 SPEED_MODE_MAX = 127
 #: Controllers SUMO's own C++ runs for the followers: its ACC and CACC car-following models,
 #: and the CC model (Plexe's cruise controllers) with its ACC, PATH CACC and Ploeg CACC.
-NATIVE_CONTROLLERS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc")
+NATIVE_CONTROLLERS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc",
+                      "cc-consensus")
 #: The CC model's ``ccac`` codes (``Plexe::ACTIVE_CONTROLLER``).
-CC_CONTROLLER_CODES = {"cc-acc": 1, "cc-path-cacc": 2, "cc-ploeg-cacc": 4}
+CC_CONTROLLER_CODES = {"cc-acc": 1, "cc-path-cacc": 2, "cc-ploeg-cacc": 4, "cc-consensus": 5}
+#: The CC model's consensus controller holds the data of at most this many cars.
+CC_MAX_CARS = 8
 #: SUMO's default speed mode (all checks on), used for members left to SUMO.
 DEFAULT_SPEED_MODE = 31
 #: Lane-change mode is a bit set of 12 bits (strategic, cooperative, speed gain, keep right,
@@ -472,6 +475,10 @@ class SumoSetup:
         if self.native is not None and self.native not in NATIVE_CONTROLLERS:
             raise InputError(f"{self.native!r} is not allowed (one of "
                              f"{', '.join(NATIVE_CONTROLLERS)})", field="native")
+        if self.native == "cc-consensus" and n > CC_MAX_CARS:
+            raise InputError(f"{n} members: SUMO's CC model holds the data of at most "
+                             f"{CC_MAX_CARS} cars for its consensus CACC (use the Python "
+                             "'consensus', which has no limit)", field="platoon.size")
         s(self, "native_vtype", tuple((str(k), str(v)) for k, v in self.native_vtype))
         s(self, "native_settings", tuple((str(k), str(v)) for k, v in self.native_settings))
 
@@ -937,6 +944,8 @@ class SumoPlant(Plant):
                     if i > 0 and s.native is not None and s.native.startswith("cc-"):
                         for key, value in s.native_settings:
                             veh.setParameter(vid, f"carFollowModel.{key}", value)
+                        if s.native == "cc-consensus":  # its index in the platoon
+                            veh.setParameter(vid, "carFollowModel.ccvp", str(i))
                     if self._commanded[i]:
                         veh.setSpeedMode(vid, s.speed_mode)
                         veh.setSpeed(vid, float(s.initial_speeds_mps[i]))  # hold until control
@@ -1191,6 +1200,8 @@ class SumoPlant(Plant):
         try:
             if self.setup.native in ("cc-path-cacc", "cc-ploeg-cacc"):
                 self._feed_cc(libsumo)
+            elif self.setup.native == "cc-consensus":
+                self._feed_consensus(libsumo)
             self._leader_cmd = float(u[0]) if np.isfinite(u[0]) else 0.0
             if partial:
                 self._hand_over(libsumo, want)
@@ -1224,6 +1235,29 @@ class SumoPlant(Plant):
             if i + 1 < self.n:  # this follower's own data, for the one behind it
                 sa = veh.getParameter(ids[i], "carFollowModel.ccsa").split(":")
                 prev = (float(sa[0]), float(sa[1]), float(sa[2]))
+
+    def _feed_consensus(self, libsumo: object) -> None:
+        """Give every CC-model follower the data of every member (``carFollowModel.ccvd``:
+        index, speed, acceleration, position, read time, length, controller acceleration,
+        velocity vector, angle), as the consensus CACC's all-to-all beacons would."""
+        veh = libsumo.vehicle
+        now = float(libsumo.simulation.getTime())
+        rows = []
+        for j, vid in enumerate(self.ids):
+            x, y = veh.getPosition(vid)
+            v = float(self._v[j])
+            ang = math.radians(veh.getAngle(vid))
+            if j == 0:
+                u = self._leader_cmd
+            else:
+                u = float(veh.getParameter(vid, "carFollowModel.ccsa").split(":")[2])
+            rows.append(f"{j}:{v!r}:{float(self._a[j])!r}:{x!r}:{y!r}:{now!r}:"
+                        f"{float(self.setup.lengths_m[j])!r}:{u!r}:{v * math.sin(ang)!r}:"
+                        f"{v * math.cos(ang)!r}:{ang!r}")
+        for i in range(1, self.n):
+            for j, row in enumerate(rows):
+                if j != i:
+                    veh.setParameter(self.ids[i], "carFollowModel.ccvd", row)
 
     def _hand_over(self, libsumo: object, want: np.ndarray) -> None:
         """Release the members that are no longer commanded to SUMO, take back the others."""

@@ -193,6 +193,15 @@ def native_controller(exp: Experiment, file: str = "<experiment>") -> dict:
         vtype += [("c1", fmt(p.c1)), ("xi", fmt(p.xi)), ("omegaN", fmt(p.omega_n)),
                   ("constSpacing", fmt(g))]
         settings = [("ccac", "2"), ("ccsp", fmt(g)), ("ccds", NO_CRUISE_LIMIT)]
+    elif name == "cc-consensus":
+        p = c.consensus
+        if (p.b, p.k_leader, p.k_predecessor, p.k_first) != (1.8, 0.08, 0.86, 0.46) or \
+                h != 0.8 or g != 15.0:
+            raise InputError("SUMO's CC model runs its consensus CACC with its built-in gains "
+                             "(b 1.8, k 0.08 / 0.86 / 0.46), headway 0.8 s and standstill "
+                             "15 m only; use the Python 'consensus' for other values",
+                             file=file, field="controller.consensus")
+        settings = [("ccac", "5"), ("ccps", str(exp.n)), ("ccds", NO_CRUISE_LIMIT)]
     else:
         p = c.ploeg_cacc
         vtype += [("ploegH", fmt(h)), ("ploegKp", fmt(p.kp)), ("ploegKd", fmt(p.kd))]

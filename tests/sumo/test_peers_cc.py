@@ -22,7 +22,7 @@ def run(tmp_path, name):
     return res, peaks.to_numpy(), followers.gap_m.min()
 
 
-@pytest.mark.parametrize("peer", ["acc", "path-cacc", "ploeg-cacc"])
+@pytest.mark.parametrize("peer", ["acc", "path-cacc", "ploeg-cacc", "consensus"])
 def test_the_python_peer_reproduces_the_cc_model(tmp_path, peer):
     """Peak |e_i| per follower within 5 % (or 0.05 m), the same minimum gap within 5 %, the
     same collision verdict. With the Plexe lag (alpha = h / (tau + h)), commands bounded by
@@ -66,8 +66,11 @@ def test_the_defaults_are_the_cc_models(tmp_path):
 @pytest.mark.parametrize(("args", "message"), [
     (["--set", "plant=ideal", "--set", "controller.protocol=cc-acc",
       "--set", "platoon.spacing_policy=time-headway"], "runs on plant = 'sumo' only"),
-    (["--set", "controller.protocol=cc-ploeg-cacc",
+    (["--set", "controller.protocol=cc-ploeg-cacc", "--set", "actuation.lag_model=exact",
       "--set", "platoon.spacing_policy=time-headway"], "actuation.lag_model"),
+    (["--set", "controller.protocol=cc-consensus", "--set", "platoon.size=9",
+      "--set", "platoon.spacing_policy=time-headway", "--set", "platoon.headway_s=0.8",
+      "--set", "platoon.standstill_m=15.0"], "at most 8 cars"),
 ])
 def test_bad_native_input_exits_2(tmp_path, capsys, args, message):
     assert main(["run", str(BRAKE), "--out", str(tmp_path / "o"), *args]) == 2
