@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from platoon import __version__
+from platoon.config import CONTROLLER_NAMES
 from platoon.errors import InputError, SimulationError
 
 PAPER_CASES = ("time-varying", "saturated", "gps-delay")
@@ -46,8 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="one experiment, several controllers, one report")
     p.add_argument("experiment", type=Path)
     p.add_argument("--controllers", default="compositional,conventional,naive",
-                   help="comma-separated controllers: compositional, conventional, naive, "
-                   "compositional-3 (lag-aware, order 3) (default: the first three)")
+                   help="comma-separated controllers, any of: " + ", ".join(CONTROLLER_NAMES)
+                   + " (compositional-3: the lag-aware order-3 law; cc-*: SUMO's CC model; "
+                   "sumo-*: SUMO's ACC/CACC models; default: compositional,conventional,"
+                   "naive)")
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
     overrides(p)
