@@ -60,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the route, the insertion and the traffic it meets")
     p.add_argument("experiment", type=Path, help="experiment TOML file")
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
+    overrides(p)
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
     p.add_argument("dirs", type=Path, nargs="+")
@@ -180,8 +181,7 @@ def _cmd_compare(args) -> int:
 def _cmd_check(args) -> int:
     from platoon.check import check_experiment
 
-    over = {"plant": args.plant} if args.plant else None
-    print("\n".join(check_experiment(args.experiment, over).lines))
+    print("\n".join(check_experiment(args.experiment, _overrides(args)).lines))
     return 0
 
 

@@ -537,7 +537,8 @@ def peer_gamma(protocol: str, n: int, omega: np.ndarray, headway_s: float, lag_s
 
 def _peer_gamma_for_config(config: dict, omega: np.ndarray) -> np.ndarray | None:
     ctl = config.get("controller", {})
-    protocol = ctl.get("protocol")
+    protocol = {"cc-acc": "acc", "cc-ploeg-cacc": "ploeg-cacc"}.get(ctl.get("protocol"),
+                                                                    ctl.get("protocol"))
     p = config.get("platoon", {})
     n = p.get("size")
     if protocol not in PEER_CLOSED_FORMS or not isinstance(n, int) or n < 3:
@@ -592,7 +593,7 @@ def analytic_gamma_for_config(
     ctl = config.get("controller", {})
     l1, l2 = ctl.get("L1", {}), ctl.get("L2", {})
     protocol = ctl.get("protocol")
-    if protocol in PEER_CLOSED_FORMS:
+    if protocol in PEER_CLOSED_FORMS or protocol in ("cc-acc", "cc-ploeg-cacc"):
         return _peer_gamma_for_config(config, omega)
     if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
         return None
