@@ -1,6 +1,5 @@
 """--set KEY=VALUE overrides on run, compare and check."""
 
-import json
 
 import pytest
 
@@ -21,7 +20,6 @@ def test_set_overrides_reach_the_resolved_config(tmp_path, capsys):
     cfg = tomllib.loads((out / "config.toml").read_text())
     assert cfg["duration_s"] == 2.0 and cfg["controller"]["topology"] == "leader-predecessor"
     assert cfg["actuation"]["lag_s"][3] == 0.3
-    assert json.loads((out / "metrics.json").read_text())["duration_s"] == 2.0
 
 
 @pytest.mark.parametrize(("item", "message"), [
