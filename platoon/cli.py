@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from platoon import __version__
+from platoon.config import CONTROLLER_NAMES
 from platoon.errors import InputError, SimulationError
 
 PAPER_CASES = ("time-varying", "saturated", "gps-delay")
@@ -56,8 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="one experiment, several controllers, one report")
     p.add_argument("experiment", type=Path)
     p.add_argument("--controllers", default="compositional,conventional,naive",
-                   help="comma-separated controllers: compositional, conventional, naive, "
-                   "compositional-3 (lag-aware, order 3) (default: the first three)")
+                   help="comma-separated controllers, any of: " + ", ".join(CONTROLLER_NAMES)
+                   + " (compositional-3: the lag-aware order-3 law; cc-*: SUMO's CC model; "
+                   "sumo-*: SUMO's ACC/CACC models; default: compositional,conventional,"
+                   "naive)")
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
     overrides(p)
@@ -68,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "the route, the insertion and the traffic it meets")
     p.add_argument("experiment", type=Path, help="experiment TOML file")
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
+    overrides(p)
 
     p = sub.add_parser("report", help="(re)build reports from run, comparison or sweep dirs")
     p.add_argument("dirs", type=Path, nargs="+")
@@ -273,8 +277,7 @@ def _cmd_compare(args) -> int:
 def _cmd_check(args) -> int:
     from platoon.check import check_experiment
 
-    over = {"plant": args.plant} if args.plant else None
-    print("\n".join(check_experiment(args.experiment, over).lines))
+    print("\n".join(check_experiment(args.experiment, _overrides(args)).lines))
     return 0
 
 
