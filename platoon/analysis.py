@@ -1017,6 +1017,7 @@ _ENDING_EVENTS = {
     "collision": ("collision",),
     "arrived": ("arrival",),
     "member-lost": ("teleport", "member-lost"),
+    "diverged": ("diverged",),  # issue 14: the law's states or commands ran away
 }
 
 
@@ -1078,6 +1079,8 @@ def run_outcome(metrics: dict[str, Any], config: dict, events: pd.DataFrame | No
             "arrival": f"{who} arrived at the end of its route" if who else "arrival",
             "teleport": f"SUMO teleported {who}" if who else "teleport",
             "member lost": f"{who} left the simulation (member lost)" if who else "member lost",
+            "diverged": (f"the law diverged ({who}: {first['detail']})" if who
+                         else "the law diverged"),
         }.get(reason, f"status {status}")
         text = f"Ended at {ended:.4g} s{of}: {what}."
     return {"status": status, "ended_s": ended,

@@ -7,7 +7,11 @@ exit status 2 — never a traceback.
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import signal
 import sys
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -31,6 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--overwrite", action="store_true",
                        help="replace an existing, non-empty output directory")
 
+    def large(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--allow-large", action="store_true", dest="allow_large",
+                       help="run even when the resource estimate exceeds the documented "
+                            "limits (README: Resource limits)")
+
     def overrides(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override an experiment field, e.g. controller.topology="
@@ -43,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
     overrides(p)
     common(p)
+    large(p)
 
     p = sub.add_parser("compare", help="one experiment, several controllers, one report")
     p.add_argument("experiment", type=Path)
@@ -55,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=("ideal", "sumo"))
     overrides(p)
     common(p)
+    large(p)
 
     p = sub.add_parser("check", help="validate an experiment against its network, print "
                        "the route, the insertion and the traffic it meets")
@@ -76,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output directory (default runs/paper-<case>)")
     p.add_argument("--duration", type=float, help="override the simulated horizon [s]")
     common(p)
+    large(p)
 
     p = sub.add_parser("sweep", help="a resumable grid of runs (local processes or Dask)")
     p.add_argument("sweep", type=Path, help="sweep TOML file")
@@ -86,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-failed", action="store_true",
                    help="redo failed, timed-out and crashed runs")
     p.add_argument("--quiet", action="store_true")
+    large(p)
     return parser
 
 
@@ -105,7 +118,73 @@ def _out_dir(path: Path | None, default: str, overwrite: bool) -> Path:
             "--overwrite (nothing was changed)",
             file=str(out),
         )
+    check_writable(out, "--out" if path is not None else None)
     return out
+
+
+def check_writable(out: Path, field: str | None = None) -> None:
+    """Refuse an output directory that cannot be created or written (before anything runs).
+
+    The nearest existing ancestor of ``out`` (``out`` itself when it exists) must be a
+    directory this user may write into.
+
+    Parameters
+    ----------
+    out : the output directory.
+    field : the option that named it (``--out``), for the message.
+
+    Raises
+    ------
+    InputError
+    """
+    probe = out.absolute()
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"cannot create {str(out)!r}: {str(probe)!r} is not a directory",
+                         file=str(out), field=field)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = "the output directory" if probe == out.absolute() else f"its parent {str(probe)!r}"
+        raise InputError(f"cannot write here: {what} is not writable by this user (permission "
+                         "denied); choose another --out", file=str(out), field=field)
+
+
+def replacing(out: Path, overwrite: bool) -> tuple[Path, bool]:
+    """Where to write a run that ``--overwrite`` replaces: a fresh hidden sibling of ``out``
+    (swapped in by :func:`swap_in` when the run ends), or ``out`` itself.
+
+    So ``--overwrite`` replaces the directory's whole contents — no stale report.html of the
+    old run beside the new data — and the old run survives a refused or failed new one.
+
+    Parameters
+    ----------
+    out : the output directory the user asked for.
+    overwrite : ``--overwrite`` was given.
+
+    Returns
+    -------
+    (Path, bool)
+        Where to write, and whether :func:`swap_in` must put it in place afterwards.
+    """
+    if overwrite and out.is_dir() and any(out.iterdir()):
+        return out.with_name(f".{out.name}.new-{uuid.uuid4().hex[:8]}"), True
+    return out, False
+
+
+def swap_in(new: Path, out: Path) -> None:
+    """Put the finished ``new`` directory in the place of ``out`` (old contents deleted).
+
+    Parameters
+    ----------
+    new : the finished directory (a sibling of ``out``, see :func:`replacing`).
+    out : the directory it replaces.
+    """
+    old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
+    os.replace(out, old)
+    os.replace(new, out)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _overrides(args) -> dict | None:
@@ -131,13 +210,28 @@ def _overrides(args) -> dict | None:
 
 
 def _cmd_run(args) -> int:
+    import dataclasses
+
     from platoon.config import load_experiment
+    from platoon.preflight import blame_user, check_run
     from platoon.runner import simulate
 
     over = _overrides(args)
     exp = load_experiment(args.experiment, over)
     out = _out_dir(args.out, exp.name, args.overwrite)
-    res = simulate(exp, out, file=str(args.experiment), quiet=args.quiet)
+    check_run(exp, str(args.experiment), allow_large=args.allow_large)
+    target, swap = replacing(out, args.overwrite)
+    try:
+        res = simulate(exp, target, file=str(args.experiment), quiet=args.quiet)
+    except BaseException as exc:
+        if swap:
+            shutil.rmtree(target, ignore_errors=True)
+        if isinstance(exc, InputError):
+            raise blame_user(exc, exp, str(args.experiment)) from None
+        raise
+    if swap:
+        swap_in(target, out)
+        res = dataclasses.replace(res, path=out)
     if not args.quiet:
         _summary(res)
     return 0
@@ -150,6 +244,8 @@ def _summary(res) -> None:
     outcome = run_outcome(res.metrics, _config_of(res.path), res.events)
     print(f"{res.path}: status {res.status}. {outcome['text']}"
           + ("" if outcome["complete"] else " (the figures below are partial)"))
+    if res.status == "diverged":  # no growth verdict from a run that blew up
+        row = {k: v for k, v in row.items() if k != "growth"}
     for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
         if row.get(key) is not None:
             print(f"  {key}: {row[key]}")
@@ -172,7 +268,7 @@ def _cmd_compare(args) -> int:
     over = _overrides(args)
     protocols = [p.strip() for p in args.controllers.split(",") if p.strip()]
     report = compare(args.experiment, protocols, args.out, overrides=over,
-                     overwrite=args.overwrite, quiet=args.quiet)
+                     overwrite=args.overwrite, quiet=args.quiet, allow_large=args.allow_large)
     if not args.quiet:
         print(f"comparison report: {report}")
     return 0
@@ -203,7 +299,8 @@ def _cmd_paper(args) -> int:
     from platoon.paper import run_case
 
     out = _out_dir(args.out, f"paper-{args.case}", args.overwrite)
-    result = run_case(args.case, out, duration_s=args.duration, quiet=args.quiet)
+    result = run_case(args.case, out, duration_s=args.duration, quiet=args.quiet,
+                      allow_large=args.allow_large)
     if not args.quiet:
         print(result.summary())
     return 0
@@ -232,17 +329,65 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    previous = _terminate_as_interrupt()
     try:
         return COMMANDS[args.command](args)
     except InputError as exc:
-        print(f"platoon: error: {exc}", file=sys.stderr)
+        print(message_block("platoon: error: ", str(exc)), file=sys.stderr)
         return 2
     except SimulationError as exc:
-        print(f"platoon: simulation failed: {exc}", file=sys.stderr)
+        print(message_block("platoon: simulation failed: ", str(exc)), file=sys.stderr)
         return 1
+    except Terminated:
+        print("platoon: terminated (SIGTERM); temporary files removed", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("platoon: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # an output that cannot be written: disk full, permissions...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"platoon: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2 if isinstance(exc, (PermissionError, FileNotFoundError)) else 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that every ``finally`` (SUMO's temporary
+    directory, the logger's temporary file, a sweep's child processes) cleans up."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def _terminate_as_interrupt():
+    """Turn SIGTERM into :class:`Terminated` for the duration of a command (main thread
+    only); returns the previous handler (None when it could not be installed)."""
+    try:
+        return signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread (e.g. called from a worker)
+        return None
+
+
+def message_block(head: str, text: str) -> str:
+    """One line for the tool's own message; any further text (SUMO's own output) follows as
+    an indented block below it, never in place of that line.
+
+    Parameters
+    ----------
+    head : the prefix of the first line (``"platoon: error: "``).
+    text : the message; its first line is the tool's, the rest SUMO's.
+
+    Returns
+    -------
+    str
+    """
+    first, *rest = text.strip().splitlines() or [""]
+    lines = [head + first]
+    lines += ["    " + line for line in rest if line.strip()]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

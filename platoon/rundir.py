@@ -47,11 +47,38 @@ EVENT_COLUMNS = ("time_s", "kind", "vehicle", "other", "detail")
 BOOL_EXTRAS = frozenset({"cut_in"})
 
 
+#: Suffix of SUMO's own output files while SUMO writes them (renamed on a clean end).
+PARTIAL_SUFFIX = ".partial"
+
+
+def file_mode() -> int:
+    """The mode a new file gets from ``open()`` under the current umask (0o666 & ~umask).
+
+    ``tempfile.mkstemp`` creates 0600 files whatever the umask; the run directory's files
+    are given this mode instead, so every output has the same permissions.
+    """
+    mask = None
+    try:  # Linux: read it without changing it (os.umask would race other threads)
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    mask = int(line.split()[1], 8)
+                    break
+    except (OSError, ValueError):
+        pass
+    if mask is None:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename (the file
+    gets the umask's mode, like any other new file)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -71,7 +98,77 @@ def write_toml(path: Path, data: dict) -> None:
 
 
 def write_json(path: Path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True, default=_jsonable) + "\n")
+    """Write ``data`` atomically as strict JSON (RFC 8259): a non-finite number (a diverged
+    run's metrics) is written as ``null``, never as ``NaN`` or ``Infinity``."""
+    text = json.dumps(strict_json(data), indent=2, sort_keys=True, default=_jsonable,
+                      allow_nan=False)
+    atomic_write_text(path, text + "\n")
+
+
+def strict_json(obj: object) -> object:
+    """``obj`` with every non-finite float (numpy ones included) replaced by ``None``.
+
+    Parameters
+    ----------
+    obj : nested dicts, lists, tuples, numpy arrays and scalars.
+
+    Returns
+    -------
+    object
+        The same structure with plain Python values, ready for ``json.dumps(...,
+        allow_nan=False)``.
+    """
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def partial_name(path: Path) -> Path:
+    """The hidden temporary name SUMO writes ``path`` under until the run ends cleanly.
+
+    Parameters
+    ----------
+    path : the output's final name, e.g. ``run/fcd.xml``.
+
+    Returns
+    -------
+    Path
+        ``run/.fcd.xml.partial``.
+    """
+    path = Path(path)
+    return path.with_name(f".{path.name}{PARTIAL_SUFFIX}")
+
+
+def publish_partials(run_dir: Path) -> None:
+    """Rename every finished SUMO output (``.NAME.partial``) to its final name ``NAME``.
+
+    Parameters
+    ----------
+    run_dir : the run directory; called once SUMO has closed (its files are complete).
+    """
+    for tmp in Path(run_dir).glob(f".*{PARTIAL_SUFFIX}"):
+        final = tmp.with_name(tmp.name[1:-len(PARTIAL_SUFFIX)])
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, final)
+
+
+def drop_partials(run_dir: Path) -> None:
+    """Delete the temporary outputs of a run that did not end cleanly.
+
+    Parameters
+    ----------
+    run_dir : the run directory (it may not exist).
+    """
+    for tmp in Path(run_dir).glob(f".*{PARTIAL_SUFFIX}"):
+        tmp.unlink(missing_ok=True)
 
 
 def _jsonable(obj):
@@ -194,6 +291,7 @@ class TrajectoryLogger:
         self._flush()
         self._writer.close()
         self._writer = None
+        os.chmod(self._tmp, file_mode())
         os.replace(self._tmp, self.path)
 
     def abort(self) -> None:

@@ -74,10 +74,11 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             leader_state=leader_state, ids=tuple(exp.platoon.ids),
             lag_model=exp.actuation.lag_model,
         )
+    from platoon.preflight import with_partial_outputs
     from platoon.sumo import SumoPlant
     from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for
 
-    return SumoPlant(sumo_setup(exp, file, out_dir))
+    return SumoPlant(with_partial_outputs(sumo_setup(exp, file, out_dir)))
 
 
 def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
@@ -139,6 +140,7 @@ def simulate(
     started = time.perf_counter()
     logger = None
     status = "ok"
+    diverged = None
     try:
         with plant:
             try:
@@ -220,6 +222,9 @@ def simulate(
                 if new is None:
                     status = plant.status
                     break
+                if (diverged := _diverged(t, new, raw, spacing, plant, exp)) is not None:
+                    status = "diverged"
+                    break
                 snap = new
             if bar is not None:
                 bar.close()
@@ -227,10 +232,12 @@ def simulate(
     except BaseException:
         if logger is not None:
             logger.abort()
+        rd.drop_partials(out_dir)
         raise
     finally:
         if out_dir.is_dir() and (out_dir / rd.CONFIG).exists():
             rd.write_events(out_dir / rd.EVENTS, plant.events)
+    rd.publish_partials(out_dir)  # SUMO's own outputs, complete now that SUMO has closed
     wall = time.perf_counter() - started
     metrics = _metrics(out_dir, exp)
     metrics.update(
@@ -238,6 +245,7 @@ def simulate(
         wall_time_s=wall,
         platoon_version=__version__,
         sumo_version=getattr(plant, "version", None) or None,
+        diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
         comms=link.stats() if link is not None else None,
     )
     metrics = {k: v for k, v in metrics.items() if v is not None}
@@ -248,6 +256,21 @@ def simulate(
     if exp.output.report:
         _report(out_dir)
     return RunResult(out_dir, status, metrics)
+
+
+def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
+              exp: Experiment):
+    """The divergence of the step that started at ``t`` (recorded as an event), or None."""
+    from platoon.config import NATIVE_PROTOCOLS
+    from platoon.divergence import divergence
+    from platoon.plant import Event
+
+    law = None if exp.controller.protocol in NATIVE_PROTOCOLS else raw  # SUMO's: NaN
+    found = divergence(t, new.position_m, new.speed_mps, law, new.gap_m - spacing)
+    if found is not None:
+        who = exp.platoon.ids[found.vehicle]
+        plant.events.append(Event(float(t), "diverged", who, "", found.reason))
+    return found
 
 
 def _metrics(out_dir: Path, exp: Experiment) -> dict:
@@ -281,9 +304,15 @@ def run_experiment(
     *,
     overrides: dict | None = None,
     quiet: bool = True,
+    allow_large: bool = False,
 ) -> RunResult:
     """Run an experiment (object or TOML path) into ``out_dir``; the Python face of
-    ``platoon run``."""
+    ``platoon run``.
+
+    The run is checked first (:func:`platoon.preflight.check_run`: leader CSV, protocol,
+    SUMO road, resource estimate; ``allow_large`` overrides the resource limits)."""
+    from platoon.preflight import check_run
+
     if isinstance(experiment, Experiment):
         exp, file = experiment, "<experiment>"
         if overrides:
@@ -291,6 +320,7 @@ def run_experiment(
     else:
         file = str(experiment)
         exp = load_experiment(experiment, overrides)
+    check_run(exp, file, allow_large=allow_large)
     return simulate(exp, Path(out_dir), file=file, quiet=quiet)
 
 

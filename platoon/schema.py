@@ -36,6 +36,12 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise InputError("is a directory, expected a TOML file", file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"not valid TOML ({exc})", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                         f"{exc.start}); TOML files must be UTF-8: save it as UTF-8",
+                         file=str(path)) from None
+    except PermissionError:
+        raise InputError("cannot be read (permission denied)", file=str(path)) from None
 
 
 def _type_name(tp: Any) -> str:
@@ -110,6 +116,8 @@ class Loader:
                     return self.convert(arg, value, field)
                 except InputError as exc:
                     errors.append(exc)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise self.error(field, f"expected a finite number, got {value!r}")
             raise self.error(field, f"expected {_type_name(tp)}, got {value!r}")
         if origin is typing.Literal:
             allowed = typing.get_args(tp)

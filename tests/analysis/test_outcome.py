@@ -41,5 +41,6 @@ def test_the_ending_event_names_what_and_when(status, row, text):
 
 
 def test_an_unknown_status_is_named():
-    out = run_outcome({"status": "diverged", "duration_s": 9.9}, CONFIG, events())
-    assert out["text"] == "Ended at 10 s of the 60 s horizon: status diverged."
+    # (issue 14 made "diverged" a known status: see test_hostile_divergence.py)
+    out = run_outcome({"status": "melted", "duration_s": 9.9}, CONFIG, events())
+    assert out["text"] == "Ended at 10 s of the 60 s horizon: status melted."
