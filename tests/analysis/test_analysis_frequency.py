@@ -187,3 +187,39 @@ def test_sparse_and_dense_solves_agree(monkeypatch, protocol, topology):
     monkeypatch.setattr(fr, "DENSE_SOLVE_MAX_ENTRIES", 0)
     sparse = fr.closed_loop_response(a, b, OMEGA)
     np.testing.assert_allclose(sparse, dense, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "naive"])
+@pytest.mark.parametrize(("top1", "top2"), [("predecessor", "bidirectional"),
+                                            ("bidirectional", "leader-predecessor")])
+def test_composition_order_is_l2_after_l1(protocol, top1, top2):
+    """B = L2 L1, not L1 L2: only L1 and L2 on different graphs (which do not commute)
+    tell the two apart; A, B and then |Gamma| are derived from the controller code."""
+    import controllers as ctl
+    from platoon.frequency import protocol_matrices
+
+    n = 6
+    graphs = {"predecessor": ctl.predecessor_following(n),
+              "bidirectional": ctl.bidirectional_path(n),
+              "leader-predecessor": ctl.leader_predecessor(n)}
+    law = ctl.PROTOCOLS[protocol](ctl.Linear(graphs[top1], 1.3), ctl.Linear(graphs[top2], 0.7))
+    eye, zero = np.eye(n), np.zeros(n)
+    b_code = -np.column_stack([law.accel(0.0, eye[k], zero) for k in range(n)])
+    a_code = -np.column_stack([law.accel(0.0, zero, eye[k]) for k in range(n)])
+    lap1 = graphs[top1].laplacian.toarray()
+    lap2 = graphs[top2].laplacian.toarray()
+    assert np.abs(lap1 @ lap2 - lap2 @ lap1).max() > 0.1  # the graphs do not commute
+    a, b = protocol_matrices(protocol, 1.3 * lap1, 0.7 * lap2)
+    np.testing.assert_allclose(a, a_code, atol=1e-12)
+    np.testing.assert_allclose(b, b_code, atol=1e-12)
+    # |Gamma| through analytic_gamma against a dense solve of the code's own loop
+    omega = np.logspace(-2, 1, 40)
+    got = analytic_gamma(protocol, n, omega, L1_topology=top1, L2_topology=top2,
+                         L1_gain=1.3, L2_gain=0.7)
+    s = 1j * omega[:, None, None]
+    m = s**2 * np.eye(n - 1) + s * a_code[1:, 1:] + b_code[1:, 1:]
+    rhs = -(s[:, :, 0] * a_code[1:, 0] + b_code[1:, 0])
+    xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0].T
+    x = np.vstack([np.ones((1, omega.size)), xf])
+    e = x[:-1] - x[1:]
+    np.testing.assert_allclose(got[1:], e[1:] / e[:-1], rtol=1e-9)
