@@ -40,7 +40,6 @@ with :math:`L_1 = L_2 = L_{\mathrm{path}}` has :math:`E_i = i\, s^2 (s+1)^{-(i+1
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -63,62 +62,28 @@ LTI_PROTOCOLS = ("compositional", "conventional", "naive")
 DEFAULT_DISCARD_FRACTION = 0.1
 
 
-def _local_laplacian(
-    topology: str, n: int, lookahead: int = 2, leader_weight: float = 1.0
-) -> scipy.sparse.csr_array:
-    """Sparse ``(n, n)`` Laplacian, row 0 (leader) zero; same conventions as ``controllers``."""
-    rows: list[int] = []
-    cols: list[int] = []
-    weights: list[float] = []
-    for i in range(1, n):
-        if topology == "predecessor":
-            nbrs = [(i - 1, 1.0)]
-        elif topology == "bidirectional":
-            nbrs = [(i - 1, 1.0)] + ([(i + 1, 1.0)] if i + 1 < n else [])
-        elif topology == "leader-predecessor":
-            # vehicle 1's predecessor is the leader: its single edge carries both weights
-            nbrs = [(i - 1, 1.0), (0, leader_weight)]
-        elif topology == "lookahead":
-            nbrs = [(j, 1.0) for j in range(i - lookahead, i) if j >= 0]
-        elif topology == "absolute":
-            nbrs = [(0, 1.0)]
-        else:
-            raise InputError(
-                f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}",
-                field="topology",
-            )
-        for j, w in nbrs:
-            rows.append(i)
-            cols.append(j)
-            weights.append(w)
-    adj = scipy.sparse.csr_array((weights, (rows, cols)), shape=(n, n))  # duplicates summed
-    deg = scipy.sparse.diags_array(np.asarray(adj.sum(axis=1)).ravel())
-    return scipy.sparse.csr_array(deg - adj)
+def _graph(topology: str, n: int, lookahead: int, leader_weight: float, edges: list | None):
+    """The ``controllers`` graph of a topology: the one Laplacian builder the laws use too."""
+    import controllers
 
-
-def _controllers_laplacian(
-    topology: str, n: int, lookahead: int, leader_weight: float
-) -> scipy.sparse.csr_array | None:
-    """The ``controllers`` package's Laplacian, when that package provides it with shape (n, n)."""
-    try:
-        import controllers
-
-        builders: dict[str, Callable[[], object]] = {
-            "predecessor": lambda: controllers.predecessor_following(n),
-            "bidirectional": lambda: controllers.bidirectional_path(n),
-            "leader-predecessor": lambda: controllers.leader_predecessor(
-                n, leader_weight=leader_weight
-            ),
-            "lookahead": lambda: controllers.lookahead(n, lookahead),
-        }
-        if topology not in builders:
-            return None
-        lap = scipy.sparse.csr_array(builders[topology]().laplacian)  # type: ignore[attr-defined]
-    except Exception:
-        return None
-    if lap.shape != (n, n) or np.any(lap[[0], :].toarray() != 0):
-        return None
-    return lap
+    if topology == "predecessor":
+        return controllers.predecessor_following(n)
+    if topology == "bidirectional":
+        return controllers.bidirectional_path(n)
+    if topology == "leader-predecessor":
+        return controllers.leader_predecessor(n, leader_weight=leader_weight)
+    if topology == "lookahead":
+        return controllers.lookahead(n, lookahead)
+    if topology == "absolute":
+        return controllers.from_edges(n, [(i, 0, 1.0) for i in range(1, n)], name="absolute")
+    if topology == "custom":
+        if not edges:
+            raise InputError("topology 'custom' needs edges [[i, j, weight], ...]", field="edges")
+        return controllers.from_edges(n, [(int(i), int(j), float(w)) for i, j, w in edges])
+    raise InputError(
+        f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}, custom",
+        field="topology",
+    )
 
 
 def laplacian(
@@ -135,8 +100,9 @@ def laplacian(
     vehicle ``i`` measures vehicle ``j``: ``predecessor`` (j = i-1), ``bidirectional``
     (i-1 and i+1), ``leader-predecessor`` (i-1 and 0 with ``leader_weight``; vehicle 1's single
     edge carries ``1 + leader_weight``), ``lookahead`` (i-1, ..., i-lookahead), ``absolute``
-    (0 only), ``custom`` (``edges = [[i, j, weight], ...]``, i listens to j).  The
-    ``controllers`` package's graph is used when it is importable.
+    (0 only), ``custom`` (``edges = [[i, j, weight], ...]``, i listens to j).  Built by the
+    ``controllers`` package's graph constructors, the ones the laws themselves use, so the
+    analytic model and the simulated loop cannot drift apart.
 
     Parameters
     ----------
@@ -170,23 +136,13 @@ def _sparse_laplacian(
     """:func:`laplacian` as a CSR array (what :func:`analytic_gamma` works with)."""
     if n < 2:
         raise InputError(f"a platoon needs at least 2 vehicles, got n={n}", field="n")
-    if topology == "custom":
-        if not edges:
-            raise InputError("topology 'custom' needs edges [[i, j, weight], ...]", field="edges")
-        rows, cols, vals = [], [], []
-        for i, j, w in edges:
-            rows += [int(i), int(i)]
-            cols += [int(j), int(i)]
-            vals += [-float(w), float(w)]
-        return scipy.sparse.csr_array((vals, (rows, cols)), shape=(n, n))  # duplicates summed
-    if topology not in TOPOLOGIES:
-        raise InputError(
-            f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}", field="topology"
-        )
-    from_package = _controllers_laplacian(topology, n, lookahead, leader_weight)
-    if from_package is not None:
-        return from_package
-    return _local_laplacian(topology, n, lookahead, leader_weight)
+    import controllers
+
+    try:
+        graph = _graph(topology, n, lookahead, leader_weight, edges)
+    except controllers.GraphError as exc:
+        raise InputError(str(exc), field="edges" if topology == "custom" else "topology") from None
+    return scipy.sparse.csr_array(graph.laplacian, dtype=float)
 
 
 def protocol_matrices(

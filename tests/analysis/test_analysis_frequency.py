@@ -87,14 +87,25 @@ def test_compositional_equals_naive_for_linear_operators():
         np.testing.assert_allclose(comp, naive, rtol=1e-12, equal_nan=True)
 
 
-def test_local_laplacians_follow_controllers_conventions(lti):
-    for topology in ("predecessor", "bidirectional", "leader-predecessor"):
+def test_laplacians_follow_the_written_out_conventions(lti):
+    for topology in ("predecessor", "bidirectional", "leader-predecessor", "absolute"):
         np.testing.assert_array_equal(laplacian(topology, 6), lti.path_laplacian(topology, 6))
-    from platoon.frequency import _local_laplacian
+    la = laplacian("lookahead", 7, lookahead=2)
+    assert la[1].tolist() == [-1, 1, 0, 0, 0, 0, 0]
+    assert la[4].tolist() == [0, 0, -1, -1, 2, 0, 0]
 
-    for topology in ("predecessor", "bidirectional", "leader-predecessor", "lookahead"):
-        local = _local_laplacian(topology, 7).toarray()
-        np.testing.assert_array_equal(local, laplacian(topology, 7))
+
+def test_a_broken_graph_builder_is_an_error_not_a_silent_fallback(monkeypatch):
+    """There is one Laplacian builder (the controllers' graphs): a fault in it surfaces
+    instead of being replaced by another construction."""
+    import controllers
+
+    def broken(n):
+        raise controllers.GraphError("broken on purpose")
+
+    monkeypatch.setattr(controllers, "predecessor_following", broken)
+    with pytest.raises(InputError, match="broken on purpose"):
+        laplacian("predecessor", 5)
 
 
 def test_custom_edges_and_bad_names():
