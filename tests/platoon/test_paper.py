@@ -1,97 +1,165 @@
-"""The paper's case-study claims (Hansson & Tegling, Sec. V), asserted as numbers.
+"""The paper's case-study claims (Hansson & Tegling, Sec. V), asserted at the values the
+README states them: the experiments of ``platoon paper CASE`` unchanged (ideal RK4 plant,
+step 0.01 s, horizons 300 s / 80 s / 60 s), and the README's numbers.
 
-Each test runs the same experiments as ``platoon paper CASE`` on the ideal RK4 plant, with a
-coarser step (0.02 s instead of 0.01 s) and, for the time-varying case, a shorter horizon so
-the suite stays fast.
+Each claim is checked so that it can tell the compositional law from the naive serial one
+and a converging variant from a diverging one (a relative test alone passes when both
+variants break the same way). One run per case, shared by its tests: the three cases take
+about 100 s on one core, marked ``slow``.
 """
+
+from __future__ import annotations
 
 import contextlib
 import copy
+import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from platoon.config import experiment_from_dict
 from platoon.paper import VARIANTS, case_metrics, experiment_dict
 from platoon.runner import simulate
 
+pytestmark = pytest.mark.slow
 
-def run_variants(case, tmp_path, duration_s=None, step_s=0.02):
+
+def _run_case(case: str, tmp: object) -> dict[str, tuple[pd.DataFrame, dict]]:
     out = {}
     for variant in VARIANTS[case]:
         d = copy.deepcopy(experiment_dict(case, variant))
-        d["step_s"] = step_s
-        d["output"]["log_every"] = 5
-        if duration_s:
-            d["duration_s"] = duration_s
+        assert d["step_s"] == 0.01  # the README's step, not a coarser one
         exp = experiment_from_dict(d)
-        expect_warning = variant == "compositional-delayed"
-        guard = pytest.warns(UserWarning, match="Assumption 1") if expect_warning else (
-            contextlib.nullcontext()
-        )
+        guard = (pytest.warns(UserWarning, match="Assumption 1")
+                 if variant == "compositional-delayed" else contextlib.nullcontext())
         with guard:
-            res = simulate(exp, tmp_path / variant)
+            res = simulate(exp, tmp / variant)  # type: ignore[operator]
         assert res.status == "ok"
-        traj = res.trajectories
-        out[variant] = (traj, case_metrics(traj))
+        out[variant] = (res.trajectories, case_metrics(res.trajectories))
     return out
 
 
-def peak_by_window(traj, n_windows=3):
-    t = traj["time_s"].to_numpy()
-    e = np.abs(traj["spacing_error_m"].to_numpy())
-    edges = np.linspace(t.min(), t.max(), n_windows + 1)
-    return [np.nanmax(e[(t >= a) & (t <= b)]) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+@pytest.fixture(scope="module")
+def time_varying(tmp_path_factory):
+    return _run_case("time-varying", tmp_path_factory.mktemp("paper-tv"))
 
 
-def test_time_varying_claims(tmp_path):
-    r = run_variants("time-varying", tmp_path, duration_s=150.0)
-    comp, conv, naive = (r[v][1] for v in ("compositional", "conventional", "naive"))
-    # compositional reaches second-order consensus
-    assert comp["final_position_disagreement_m"] < 1e-3
-    assert comp["final_speed_disagreement_mps"] < 1e-3
-    # conventional grows without bound: orders of magnitude, still growing at the end
-    w = peak_by_window(r["conventional"][0])
-    assert w[-1] > 1e3 and w[-1] > 100 * w[0] and w[2] > w[1]
-    assert conv["final_position_disagreement_m"] > 1e3
-    # naive serial: a transient many times larger than compositional's, converging later
+@pytest.fixture(scope="module")
+def saturated(tmp_path_factory):
+    return _run_case("saturated", tmp_path_factory.mktemp("paper-sat"))
+
+
+@pytest.fixture(scope="module")
+def gps_delay(tmp_path_factory):
+    return _run_case("gps-delay", tmp_path_factory.mktemp("paper-gps"))
+
+
+def _max_abs_after(traj: pd.DataFrame, t0: float, col: str = "spacing_error_m") -> float:
+    g = traj[(traj["time_s"] >= t0 - 1e-9) & (traj["vehicle"] >= 1)]
+    return float(g[col].abs().max())
+
+
+def _speed_disagreement_after(traj: pd.DataFrame, t0: float) -> float:
+    wide = traj.pivot(index="time_s", columns="vehicle", values="speed_mps")
+    wide = wide[wide.index >= t0 - 1e-9].to_numpy()
+    return float(np.abs(wide[:, 1:] - wide[:, :1]).max())
+
+
+def _peaks(traj: pd.DataFrame) -> np.ndarray:
+    g = traj[traj["vehicle"] >= 1].groupby("vehicle")["spacing_error_m"]
+    return g.apply(lambda s: s.abs().max()).to_numpy()
+
+
+def test_time_varying_horizon_and_step_are_the_readme_ones(time_varying):
+    traj = time_varying["compositional"][0]
+    times = np.sort(traj["time_s"].unique())
+    assert times[-1] >= 299.0  # logged every 0.5 s: the last sample is at 299.5 s
+
+
+def test_time_varying_compositional_reaches_consensus_1e9_after_200s(time_varying):
+    """README: "disagreement ~1e-9 m after 200 s" (position and speed)."""
+    traj = time_varying["compositional"][0]
+    assert _max_abs_after(traj, 200.0) < 5e-9
+    assert _speed_disagreement_after(traj, 200.0) < 5e-9
+    # and it keeps shrinking: not a bounded oscillation that happens to be small
+    assert _max_abs_after(traj, 280.0) < _max_abs_after(traj, 200.0)
+
+
+def test_time_varying_conventional_grows_without_bound(time_varying):
+    """README: "grows without bound (1e9 m at 300 s)", still growing at the end."""
+    traj = time_varying["conventional"][0]
+    final = time_varying["conventional"][1]["final_position_disagreement_m"]
+    assert 10 ** 8.5 <= final < 10 ** 9.5
+    windows = [_max_abs_after(traj[traj["time_s"] <= b], a) for a, b in
+               ((0, 100), (100, 200), (200, 300))]
+    assert windows[0] < windows[1] < windows[2]
+    assert windows[2] > 10 * windows[0]
+
+
+def test_time_varying_naive_transient_four_orders_larger_then_converges(time_varying):
+    """README: "a transient four orders of magnitude larger before it converges"."""
+    comp = time_varying["compositional"][1]
+    naive_traj, naive = time_varying["naive"]
+    orders = math.log10(naive["peak_error_m"] / comp["peak_error_m"])
+    assert round(orders) == 4
+    # converging: the last 50 s are 1e4 times below the peak, and still decreasing
+    assert _max_abs_after(naive_traj, 250.0) < 1e-4 * naive["peak_error_m"]
+    assert _max_abs_after(naive_traj, 290.0) < _max_abs_after(naive_traj, 250.0)
+    # compositional and naive are different laws here (time-varying operators)
     assert naive["peak_error_m"] > 100 * comp["peak_error_m"]
-    assert naive["settling_time_s"] > comp["settling_time_s"] + 20
-    wn = peak_by_window(r["naive"][0], 6)
-    assert wn[-1] < max(wn) / 4, "naive serial should be converging by the end"
 
 
-def test_saturated_claims(tmp_path):
-    r = run_variants("saturated", tmp_path)
+def test_saturated_conventional_tail_peak_is_86m(saturated):
+    """README: "the conventional law's peak error grows down the string (86 m at the tail)"."""
+    peaks = _peaks(saturated["conventional"][0])
+    assert round(float(peaks[-1])) == 86
+    assert peaks[-1] == peaks.max()
+    # growth down the string: every follower from the fourth on above the one ahead
+    assert (np.diff(peaks[3:]) > 0).all()
+
+
+def test_saturated_compositional_at_most_1m_above_the_initial_error(saturated):
+    """README: "the compositional one stays at most 1 m above the initial error at every
+    index" (to 1 mm: the tail reaches 3.0007 m from 2 m)."""
     initial = 2.0
-    comp, conv = r["compositional"], r["conventional"]
-    peak_comp = comp[0].groupby("vehicle")["spacing_error_m"].apply(lambda s: s.abs().max())
-    peak_conv = conv[0].groupby("vehicle")["spacing_error_m"].apply(lambda s: s.abs().max())
-    # compositional stays bounded near the initial error, the same at every index
-    assert peak_comp.max() <= 1.6 * initial
-    assert peak_comp.iloc[-1] - peak_comp.iloc[len(peak_comp) // 2] < 0.05
-    # conventional's peak error grows along the string
-    assert peak_conv.iloc[-1] > 5 * peak_conv.iloc[1]
-    slope = np.polyfit(np.arange(1, len(peak_conv)), peak_conv.iloc[1:].to_numpy(), 1)[0]
-    assert slope > 0.5
-    # compositional and naive converge: within 5 % of the initial error after 80 s
-    assert comp[1]["final_position_disagreement_m"] < 0.05 * initial
-    assert r["naive"][1]["final_position_disagreement_m"] < 0.05 * initial
-    assert conv[1]["final_position_disagreement_m"] > 5 * initial
+    peaks = _peaks(saturated["compositional"][0])
+    assert (peaks - initial <= 1.0 + 1e-3).all()
+    # and it converges: consensus after 80 s
+    assert saturated["compositional"][1]["final_position_disagreement_m"] < 1e-6
 
 
-def test_gps_delay_claims(tmp_path):
-    r = run_variants("gps-delay", tmp_path)
-    comp = r["compositional-delayed"][1]
-    ideal = r["conventional-ideal"][1]
-    delayed = r["conventional-delayed"][1]
-    # compositional with delays oscillates far less than conventional with the same delays
-    assert comp["speed_error_energy_m2ps"] < delayed["speed_error_energy_m2ps"] / 5
-    assert comp["peak_error_m"] < delayed["peak_error_m"] / 3
-    # the delays hurt the conventional law: more oscillation than with ideal feedback
+def test_saturated_compositional_is_not_the_naive_law(saturated):
+    """With saturated operators the compositional term d/dt sat(L1 x) = 1{|L1 x| < 1} L1 v
+    differs from the naive L1 v: the two runs must differ (they coincide when the derivative
+    ignores its clip indicator)."""
+    comp = _peaks(saturated["compositional"][0])
+    naive = _peaks(saturated["naive"][0])
+    assert np.abs(comp - naive).max() > 0.5
+    assert comp[-1] > 2.9 and naive[-1] < 2.5
+
+
+def test_gps_delay_compositional_converges_1e6(gps_delay):
+    """README: "speed disagreement 1e-6 m/s at 60 s"."""
+    comp = gps_delay["compositional-delayed"][1]
+    assert round(math.log10(comp["final_speed_disagreement_mps"])) == -6
+
+
+def test_gps_delay_conventional_10x_energy_5x_peak(gps_delay):
+    """README: "with 10 times the speed-error energy and 5 times the peak error"."""
+    comp = gps_delay["compositional-delayed"][1]
+    delayed = gps_delay["conventional-delayed"][1]
+    assert round(delayed["speed_error_energy_m2ps"] / comp["speed_error_energy_m2ps"]) == 10
+    assert round(delayed["peak_error_m"] / comp["peak_error_m"]) == 5
+
+
+def test_gps_delay_conventional_oscillates_but_does_not_diverge(gps_delay):
+    """The conventional law with the same delays oscillates, bounded: its peak error stays
+    within a few times the initial errors (a diverging run reaches 1e4 m)."""
+    traj, delayed = gps_delay["conventional-delayed"]
+    initial = float(traj[np.isclose(traj["time_s"], 0.0)]["spacing_error_m"].abs().max())
+    assert delayed["peak_error_m"] < 20 * initial
+    assert delayed["final_position_disagreement_m"] > 0.5  # still oscillating at 60 s
+    ideal = gps_delay["conventional-ideal"][1]
+    assert ideal["peak_error_m"] < delayed["peak_error_m"]
     assert delayed["speed_error_energy_m2ps"] > 3 * ideal["speed_error_energy_m2ps"]
-    assert delayed["final_position_disagreement_m"] > 0.5  # still oscillating after 60 s
-    # compositional reaches consensus despite the delays, better than conventional with
-    # ideal feedback does
-    assert comp["final_speed_disagreement_mps"] < 1e-3
-    assert comp["final_speed_disagreement_mps"] < ideal["final_speed_disagreement_mps"] / 100
