@@ -165,7 +165,14 @@ def test_safety_comfort_energy_and_status():
     assert s["events_by_kind"] == {"collision": 1, "teleport": 1}
     c = m["comfort"]
     assert c["saturated_time_share"] == pytest.approx(50 / 200, abs=1e-3)
-    assert c["max_abs_command_mps2"] >= 0
+    followers = traj[traj.vehicle >= 1]
+    expected = float(followers["command_mps2"].abs().max())
+    assert expected > 0  # the closing vehicle is commanded: a real number to check
+    assert c["max_abs_command_mps2"] == pytest.approx(expected, rel=1e-12)
+    # the leader's command is not a follower's comfort figure
+    traj.loc[traj.vehicle == 0, "command_mps2"] = 10 * expected
+    m2 = run_metrics(traj, {**CONFIG, "status": "collision"}, events)
+    assert m2["comfort"]["max_abs_command_mps2"] == pytest.approx(expected, rel=1e-12)
     e = m["energy"]
     assert e["fuel_total_mg"] == pytest.approx(100.0 * 200 * (n_f + 1), rel=1e-9)
     assert e["co2_total_mg"] == pytest.approx(300.0 * 200 * (n_f + 1), rel=1e-9)
