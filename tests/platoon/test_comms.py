@@ -159,3 +159,29 @@ def test_the_leader_brakes_as_its_profile_says_whatever_the_lag(tmp_path, integr
     np.testing.assert_allclose(accel[braking], -6.0, atol=1e-9)
     np.testing.assert_allclose(accel[~braking], 0.0, atol=1e-9)
     np.testing.assert_allclose(lead.speed_mps.iloc[-1], 12.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("plant", ["zoh", "sumo"])
+def test_a_sampled_leader_follows_its_profile_at_every_step_end(tmp_path, plant):
+    """On a sampled plant the leader is commanded the profile's mean acceleration over each
+    step, so its speed at every step end is the profile's, in closed form: a sinusoid and a
+    brake starting between two steps (the acceleration at the step's start would drift)."""
+    w = 2 * np.pi * 0.3
+    kw = {"plant": "sumo", "sumo": {"scenario": "highway"}} if plant == "sumo" else \
+        {"ideal": {"integrator": "zoh"}}
+    exp = experiment(duration_s=12.0, step_s=0.1, comms={"enabled": False},
+                     leader={"profile": "sinusoid", "speed_mps": 20.0, "amplitude_mps": 2.0,
+                             "frequency_hz": 0.3, "start_s": 1.05},
+                     platoon={"accel_max_mps2": 9.0, "decel_max_mps2": 9.0}, **kw)
+    lead = simulate(exp, tmp_path / "sin").trajectories.query("vehicle == 0")
+    t = lead.time_s.to_numpy()
+    expected = 20.0 + 2.0 * np.sin(w * np.clip(t - 1.05, 0.0, None))
+    np.testing.assert_allclose(lead.speed_mps.to_numpy(), expected, atol=1e-9)
+    exp = experiment(duration_s=8.0, step_s=0.1, comms={"enabled": False},
+                     leader={"profile": "braking", "speed_mps": 30.0, "decel_mps2": 6.0,
+                             "start_s": 2.05, "step_to_mps": 12.0},
+                     platoon={"decel_max_mps2": 9.0}, **kw)
+    lead = simulate(exp, tmp_path / "brake").trajectories.query("vehicle == 0")
+    t = lead.time_s.to_numpy()
+    expected = np.clip(30.0 - 6.0 * np.clip(t - 2.05, 0.0, None), 12.0, None)
+    np.testing.assert_allclose(lead.speed_mps.to_numpy(), expected, atol=1e-9)
