@@ -102,6 +102,15 @@ BOUNDED_EXPONENT = 0.1
 END_WINDOW_FRACTION = 0.5
 GROWING_AT_END_REL = 0.05
 
+#: Fewest followers from which the empirical growth class is claimed (below: indeterminate).
+MIN_FOLLOWERS_TO_CLASSIFY = 4
+#: A tail peak this far (relative) below the largest one: the peaks rise and fall again
+#: within the platoon (a hump), so its followers cannot tell growth from a decaying hump.
+HUMP_REL = 0.01
+#: Followers behind the largest peak needed to call a string that grew and then stopped
+#: ``bounded`` (fewer: a hump the platoon is too short to see the end of).
+MIN_FOLLOWERS_BEHIND_PEAK = 3
+
 GROWTH_RULE = (
     "peaks p_i=max|e_i|, i=1..M; all p_i<=floor: bounded; M=1: indeterminate; M=2: bounded if "
     "p_2<=(1+tol)p_1 else indeterminate; Theil-Sen slopes of log p vs log i (exponent b) and "
@@ -414,6 +423,114 @@ def classify_growth(
     return out
 
 
+def undecided_reason(peaks: np.ndarray, growth: dict[str, Any], *,
+                     tol: float = DEFAULT_TOL, floor_m: float = DEFAULT_FLOOR_M) -> str | None:
+    """Why the followers' peaks cannot decide the empirical growth class (None: they can).
+
+    ``bounded`` after growth (the whole string's exponent above :data:`BOUNDED_EXPONENT`,
+    the tail flat) needs :data:`MIN_FOLLOWERS_BEHIND_PEAK` followers behind the largest
+    peak.  A growing class (``polynomial``, ``geometric``) is claimed only from at least
+    :data:`MIN_FOLLOWERS_TO_CLASSIFY` followers, when the largest peak is the tail's (a peak
+    at follower k that falls behind it by more than :data:`HUMP_REL` is a hump the platoon
+    is too short to see the end of) and when leaving out the first or the last follower
+    leaves the class unchanged.
+    """
+    p = np.asarray(peaks, dtype=float)
+    p = p[np.isfinite(p)]
+    m = p.size
+    cls = growth.get("class")
+    if cls == "bounded" and m >= 3 and (growth.get("exponent") or 0.0) > BOUNDED_EXPONENT:
+        # bounded because the tail stopped growing: it takes a few followers to show that
+        k = int(np.argmax(p))
+        behind = m - 1 - k
+        if behind < MIN_FOLLOWERS_BEHIND_PEAK:
+            return (f"the peaks grow up to follower {k + 1} and only {behind} follower(s) "
+                    f"behind it show the growth stopping: {m} followers cannot tell")
+        return None
+    if cls not in ("polynomial", "geometric"):
+        return None
+    if m < MIN_FOLLOWERS_TO_CLASSIFY:
+        return f"only {m} followers (at least {MIN_FOLLOWERS_TO_CLASSIFY} decide a growth class)"
+    k = int(np.argmax(p))
+    if k < m - 1 and p[-1] < (1 - HUMP_REL) * p[k]:
+        return (f"the peaks rise to follower {k + 1} and fall behind it: growth or a hump "
+                f"that decays further down, {m} followers cannot tell")
+    for part, name in ((p[:-1], "last"), (p[1:], "first")):
+        other = classify_growth(part, tol=tol, floor_m=floor_m)["class"]
+        if other != cls:
+            return (f"{m} followers: leaving out the {name} one changes the class to "
+                    f"{other}")
+    return None
+
+
+def analytic_growth(config: dict, withheld: list[str], *, tol: float = DEFAULT_TOL
+                    ) -> dict[str, Any] | None:
+    """Growth class from the analytic string transfer functions, when they are the loop's.
+
+    The amplitudes :math:`a_i` of :func:`platoon.frequency.analytic_error_amplitudes` are
+    classified (:func:`classify_growth`) on a string of
+    :data:`platoon.frequency.ANALYTIC_GROWTH_FOLLOWERS` followers, the same law made longer:
+    what the law does down the string, not what a short platoon happens to show.
+
+    Returns
+    -------
+    dict or None
+        ``class``, ``exponent``, ``ratio_per_vehicle``, ``peak_follower`` (where the long
+        string's amplitudes peak), ``followers`` (of the long string), ``amplitudes`` (for
+        the platoon's own followers, relative to the first), ``basis``; None when
+        ``withheld`` is not empty or the configuration has no analytic model.
+    """
+    from platoon import frequency as fq
+
+    n = config.get("platoon", {}).get("size")
+    if withheld or not isinstance(n, int) or n < 3:
+        return None
+    longest = max(fq.ANALYTIC_GROWTH_FOLLOWERS, n - 1)
+    try:
+        got = fq.analytic_error_amplitudes(config, longest)
+    except (InputError, np.linalg.LinAlgError):
+        return None
+    if got is None:
+        return None
+    amp, basis = got
+    fit = classify_growth(amp, tol=tol, floor_m=1e-12)
+    return {
+        "class": fit["class"],
+        "exponent": fit["exponent"],
+        "ratio_per_vehicle": fit["ratio_per_vehicle"],
+        "peak_follower": int(np.nanargmax(np.where(np.isfinite(amp), amp, -np.inf))) + 1,
+        "followers": int(longest),
+        "amplitudes": [_finite(a) for a in amp[: n - 1]],
+        "basis": basis,
+    }
+
+
+def growth_label(growth: dict[str, Any]) -> str:
+    """The growth verdict in words: class, its figure, what it rests on."""
+    cls = growth["class"]
+    detail = ""
+    if cls == "polynomial" and growth.get("exponent") is not None:
+        detail = f"exponent {growth['exponent']:.2f}"
+    elif cls == "geometric" and growth.get("ratio_per_vehicle") is not None:
+        detail = f"x{growth['ratio_per_vehicle']:.3f} per vehicle"
+    ana = growth.get("analytic")
+    emp = growth.get("empirical") or {}
+    if ana is not None:
+        where = f"analytic, peak at follower {ana['peak_follower']}"
+        e_cls = emp.get("class")
+        e_fig = ""
+        if e_cls == "polynomial" and emp.get("exponent") is not None:
+            e_fig = f", exponent {emp['exponent']:.2f}"
+        elif e_cls == "geometric" and emp.get("ratio_per_vehicle") is not None:
+            e_fig = f", x{emp['ratio_per_vehicle']:.3f} per vehicle"
+        where += f"; empirical over {growth.get('followers')} followers: {e_cls}{e_fig}"
+    else:
+        where = f"empirical, {growth.get('followers')} followers"
+        if growth.get("undecided_reason"):
+            where += f": {growth['undecided_reason']}"
+    return f"{cls} ({detail + '; ' if detail else ''}{where})"
+
+
 def _end_split(t_start: float, t_end: float, discard_s: float) -> float:
     """Start of the end window (see :data:`END_WINDOW_FRACTION`)."""
     t0 = t_start + discard_s
@@ -463,6 +580,16 @@ def _verdict(ratios: list[float | None], tol: float) -> bool | None:
     if not pairs:
         return None
     return all(r is None or r <= 1 + tol for r in pairs)
+
+
+def _analytic_withheld(config: dict, comfort: dict[str, Any], safety: dict[str, Any]
+                       ) -> list[str]:
+    """:func:`platoon.frequency.analytic_withheld` with what the run itself showed."""
+    from platoon.frequency import analytic_withheld
+
+    kinds = safety.get("events_by_kind") or {}
+    return analytic_withheld(config, saturated_time_share=comfort.get("saturated_time_share"),
+                             cut_ins=int(kinds.get("cut-in", 0)))
 
 
 def _get(config: dict, *keys: str, default: Any = None) -> Any:
@@ -689,6 +816,22 @@ def _assemble(
         growth = classify_growth(peaks[:settled], tol=tol, floor_m=floor_m)
     growth["followers"] = judged  # the class covers followers 1..judged
     growth["settled_followers"] = settled
+    # What the followers can decide: a short platoon can show a hump as growth.
+    why = undecided_reason(peaks[:judged], growth, tol=tol, floor_m=floor_m)
+    growth["empirical"] = {k: growth[k] for k in ("class", "exponent", "ratio_per_vehicle")}
+    growth["undecided_reason"] = why
+    if why is not None:
+        growth["class"] = "indeterminate"
+    # Where the loop is LTI the analytic string transfer functions decide the class (the
+    # empirical one is kept beside it); otherwise say why they do not apply.
+    withheld = _analytic_withheld(config, comfort, safety)
+    ana = analytic_growth(config, withheld, tol=tol)
+    growth["analytic"] = ana
+    growth["analytic_withheld"] = withheld
+    growth["basis"] = "empirical" if ana is None else "analytic"
+    if ana is not None:
+        growth.update({k: ana[k] for k in ("class", "exponent", "ratio_per_vehicle")})
+    growth["label"] = growth_label(growth)
     m = peaks.size
     growth["peak_growth_per_vehicle"] = (
         _finite((max(peaks[-1], floor_m) / max(peaks[0], floor_m)) ** (1 / (m - 1)))
@@ -984,11 +1127,7 @@ def summary_row(metrics: dict[str, Any]) -> dict[str, Any]:
     """One flat row of headline figures (the comparison table's columns)."""
     ss = metrics["string_stability"]
     g = ss["growth"]
-    growth = g["class"]
-    if growth == "polynomial" and g.get("exponent") is not None:
-        growth = f"polynomial (exponent {g['exponent']:.2f})"
-    elif growth == "geometric" and g.get("ratio_per_vehicle") is not None:
-        growth = f"geometric (x{g['ratio_per_vehicle']:.3f} per vehicle)"
+    growth = g.get("label") or growth_label(g)
     return {
         "protocol": metrics.get("protocol"),
         "topology": metrics.get("topology"),

@@ -590,3 +590,103 @@ def sup_gamma_for_config(config: dict, omega: np.ndarray | None = None) -> SupGa
     mag = np.where(np.isfinite(mag), mag, -np.inf)
     row, col = np.unravel_index(np.argmax(mag), mag.shape)
     return SupGamma(float(mag[row, col]), float(grid[col]), int(row) + 1)
+
+
+#: Operator kinds that make the loop nonlinear or time varying, and why (the analytic curve
+#: is withheld for them).
+NOT_LTI_KINDS = {
+    "saturated": "saturated (sat(.) is nonlinear)",
+    "time-varying": "time-varying (a time-varying graph D(t) L)",
+    "delayed": "delayed relative feedback (a time-varying delay history)",
+    "gps": "GPS feedback (samples at random times: time varying)",
+}
+
+
+def analytic_withheld(
+    config: dict,
+    *,
+    saturated_time_share: float | None = None,
+    cut_ins: int = 0,
+) -> list[str]:
+    """Why the analytic :math:`|\\Gamma_i(j\\omega)|` does not describe a run's loop.
+
+    Parameters
+    ----------
+    config : dict
+        The run's resolved configuration.
+    saturated_time_share : float, optional
+        Share of logged instants with a follower's command clipped (``metrics.json``
+        ``comfort``); actuator saturation that acted makes the loop nonlinear.
+    cut_ins : int
+        Number of cut-in events: a stranger changing the graph makes the loop time varying.
+
+    Returns
+    -------
+    list of str
+        Empty when the analytic model is the loop's own (linear, time invariant, with every
+        dynamic it has modelled); otherwise one reason per missing piece, for the report.
+    """
+    ctl = config.get("controller", {})
+    protocol = ctl.get("protocol")
+    out: list[str] = []
+    n = config.get("platoon", {}).get("size")
+    if not isinstance(n, int) or n < 3:
+        out.append("fewer than 3 vehicles (no error ratio)")
+    if protocol in PEER_CLOSED_FORMS:
+        out += [d for d in unmodelled_dynamics(config) if d != "actuator lag"]
+    elif protocol in LTI_PROTOCOLS:
+        for label in ("L1", "L2"):
+            kind = ctl.get(label, {}).get("kind", "linear")
+            if kind != "linear":
+                out.append(f"controller.{label} is {NOT_LTI_KINDS.get(kind, kind)}")
+        out += unmodelled_dynamics(config)
+    else:
+        out.append(f"protocol {protocol!r} has no analytic model here")
+    if saturated_time_share:
+        out.append(f"commands saturated {100 * saturated_time_share:.0f} % of the time "
+                   "(actuator limits: nonlinear)")
+    if cut_ins:
+        out.append(f"{cut_ins} cut-in(s) changed the graph (a time-varying Laplacian)")
+    return out
+
+
+#: Followers of the long string on which :func:`analytic_growth` judges the trend.
+ANALYTIC_GROWTH_FOLLOWERS = 200
+#: Frequency grid of the worst case over frequency [rad/s].
+ANALYTIC_GROWTH_OMEGA = np.logspace(-3, 1.5, 300)
+
+
+def analytic_error_amplitudes(config: dict, followers: int) -> tuple[np.ndarray, str] | None:
+    r"""Peak spacing errors along a string of ``followers`` by the analytic model, relative
+    to the first follower's.
+
+    With a sinusoidal leader of frequency :math:`\omega_0` the steady-state peak of
+    :math:`e_i` is :math:`|E_i(j\omega_0)|`, so :math:`a_i = |E_i/E_1|(j\omega_0) =
+    \prod_{k=2}^{i} |\Gamma_k(j\omega_0)|`; for any other leader the worst case over
+    frequency, :math:`a_i = \sup_\omega \prod_{k=2}^{i} |\Gamma_k(j\omega)|`.  Computed with
+    the configuration's own law on a string of ``followers`` (the platoon's size replaced).
+
+    Returns
+    -------
+    (ndarray, str) or None
+        ``a_1 .. a_followers`` (``a_1 = 1``) and the basis in words; None when the
+        configuration has no analytic model (:func:`analytic_withheld`).
+    """
+    cfg = dict(config)
+    cfg["platoon"] = {**config.get("platoon", {}), "size": int(followers) + 1}
+    leader = config.get("leader", {})
+    if leader.get("profile") == "sinusoid" and leader.get("frequency_hz"):
+        w0 = 2 * np.pi * float(leader["frequency_hz"])
+        omega = np.array([w0])
+        basis = f"|E_i/E_1| at the leader's {float(leader['frequency_hz']):.4g} Hz"
+    else:
+        omega = ANALYTIC_GROWTH_OMEGA
+        basis = "sup over frequency of |E_i/E_1|"
+    gamma = analytic_gamma_for_config(cfg, omega)
+    if gamma is None:
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        mag = np.abs(gamma[1:])  # Gamma_2 .. Gamma_M
+        prod = np.vstack([np.ones((1, omega.size)), np.cumprod(mag, axis=0)])
+        amp = np.nanmax(prod, axis=1)
+    return amp, basis

@@ -7,7 +7,7 @@ import copy
 import numpy as np
 import pytest
 
-from platoon.analysis import run_metrics
+from platoon.analysis import classify_growth, run_metrics
 from platoon.config import experiment_from_dict, to_dict
 from platoon.frequency import analytic_gamma
 from platoon.runner import simulate
@@ -47,5 +47,15 @@ def test_same_classification_on_sumo_and_ideal(tmp_path, protocol):
     for ss in (sumo, ideal):
         ratios = np.array([v["ratio_linf"] for v in ss["per_vehicle"][1:]], float)
         np.testing.assert_allclose(ratios, gamma, rtol=0.03)
-    expected = "geometric" if protocol == "conventional" else {"polynomial", "bounded"}
-    assert sumo["growth"]["class"] in (expected if isinstance(expected, set) else {expected})
+    # the loop is LTI: the class is the analytic one, from |E_i/E_1| at the excitation
+    # frequency on a long string (the conventional law x|Gamma| = 1.27 per vehicle; the
+    # compositional one i |s+1|^-i, a hump at i = 3 that decays), the empirical one beside
+    long = np.abs(analytic_gamma(protocol, 201, np.array([OMEGA])))[1:, 0]
+    amp = np.r_[1.0, np.cumprod(long)]
+    expected = "geometric" if protocol == "conventional" else "bounded"
+    assert classify_growth(amp, floor_m=1e-12)["class"] == expected
+    for ss in (sumo, ideal):
+        assert ss["growth"]["basis"] == "analytic"
+        assert ss["growth"]["class"] == expected
+        assert ss["growth"]["analytic"]["peak_follower"] == int(np.argmax(amp)) + 1
+    assert sumo["growth"]["empirical"]["class"] == ideal["growth"]["empirical"]["class"]
