@@ -40,6 +40,7 @@ from platoon.analysis import (
 from platoon.errors import InputError
 from platoon.frequency import (
     analytic_gamma_for_config,
+    analytic_withheld,
     empirical_gamma,
     sup_gamma_for_config,
     trusted,
@@ -290,6 +291,18 @@ def _plot_speeds(view: _View, ax: Axes) -> None:
     ax.grid(alpha=0.3)
 
 
+def _gamma_withheld(view: _View) -> list[str]:
+    """Why the analytic |Gamma| is not drawn for this run (empty: it is)."""
+    g = view.metrics.get("string_stability", {}).get("growth", {})
+    if "analytic_withheld" in g:
+        return list(g["analytic_withheld"])
+    comfort = view.metrics.get("comfort", {})
+    kinds = view.metrics.get("safety", {}).get("events_by_kind") or {}
+    return analytic_withheld(view.run.config,
+                             saturated_time_share=comfort.get("saturated_time_share"),
+                             cut_ins=int(kinds.get("cut-in", 0)))
+
+
 def _plot_gamma(view: _View, ax: Axes) -> str:
     """Empirical |Gamma_i| (coherent points bold) with the analytic curves when LTI."""
     try:
@@ -305,7 +318,10 @@ def _plot_gamma(view: _View, ax: Axes) -> str:
     vehicles = sorted(emp["vehicle"].unique())
     fmax = float(emp["frequency_hz"].max()) if len(emp) else 1.0
     omega = 2 * np.pi * np.logspace(np.log10(fmax) - 3, np.log10(fmax), 400)
-    ana = analytic_gamma_for_config(view.run.config, omega)
+    withheld = _gamma_withheld(view)
+    ana = None if withheld else analytic_gamma_for_config(view.run.config, omega)
+    if ana is None and not withheld:
+        withheld = ["no analytic model for this configuration"]
     for k, v in enumerate(vehicles):
         color = cmap(k / max(1, len(vehicles) - 1))
         d = emp[emp["vehicle"] == v]
@@ -328,17 +344,12 @@ def _plot_gamma(view: _View, ax: Axes) -> str:
         f"points: H1 estimate, bold where coherence ≥ {COHERENCE_MIN} and the input "
         "power is within 40 dB of its peak; "
     )
-    note += (
-        "lines: analytic LTI response."
-        if ana is not None
-        else "no analytic curve (protocol not LTI or topology unsupported)."
-    )
-    share = view.metrics["comfort"].get("saturated_time_share")
-    if ana is not None and share:
-        note += (
-            f" Some follower's command was saturated at {100 * share:.0f} % of the steps: the "
-            "LTI curve describes the unsaturated law only."
-        )
+    if ana is not None:
+        note += "lines: analytic response of this loop (linear, time invariant)."
+    else:
+        note += "no analytic curve: the loop is not the LTI model (" + "; ".join(withheld) + ")."
+        ax.text(0.02, 0.02, "analytic |Γ| withheld: " + "; ".join(withheld), fontsize=7,
+                transform=ax.transAxes, va="bottom", wrap=True)
     return note
 
 
@@ -454,7 +465,8 @@ def _comms_section(metrics: dict[str, Any]) -> list[str]:
 
 def _summary(label: str, run: Run, metrics: dict[str, Any]) -> dict[str, Any]:
     """The table row of a run: :func:`summary_row` plus the analytic sup |Gamma| when LTI."""
-    sup = sup_gamma_for_config(run.config)
+    withheld = metrics["string_stability"]["growth"].get("analytic_withheld")
+    sup = None if withheld else sup_gamma_for_config(run.config)
     return {
         "run": label,
         **summary_row(metrics),
@@ -480,9 +492,10 @@ def _run_headline(label: str, metrics: dict[str, Any]) -> str:
     elif cls == "bounded":
         flat = h2t is None or h2t <= 1 + ss["tolerance_rel"]
         trend = "does not grow along the platoon" if flat else "levels off within the platoon"
-        trend += " (bounded)"
+        trend += f" ({_growth_text(metrics)})"
     elif cls == "indeterminate":
-        trend = "has no growth class (too few followers)"
+        why = ss["growth"].get("undecided_reason") or "too few followers"
+        trend = f"has no growth class ({why})"
     else:
         trend = f"grows {_growth_text(metrics).replace('polynomial', 'polynomially', 1)}"
         trend = trend.replace("geometric", "geometrically", 1) + " along the platoon"

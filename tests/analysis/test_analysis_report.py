@@ -196,3 +196,35 @@ def test_build_reports_dispatch(tmp_path, monkeypatch, lti):
     fake.write_sweep_report = lambda d: d / "report.html"
     monkeypatch.setitem(sys.modules, "platoon.sweep_report", fake)
     assert build_reports([sweep]) == [sweep / "report.html"]
+
+
+@pytest.mark.parametrize(("change", "reason"), [
+    ({}, None),
+    ({"actuation": {"lag_s": 0.4}}, "actuator lag"),
+    ({"controller": {"protocol": "compositional",
+                     "L1": {"kind": "saturated", "limit": 0.05}}}, "L1 is saturated"),
+    ({"platoon": {"size": 6, "spacing_m": 10.0, "accel_max_mps2": 0.1,
+                  "decel_max_mps2": 0.1}}, "commands saturated"),
+])
+def test_the_report_says_why_the_analytic_gamma_is_withheld(tmp_path, change, reason):
+    """|Gamma| is drawn as the loop's analytic response only where the loop is that LTI
+    model; elsewhere the report names what makes it differ (a real ideal run each)."""
+    from platoon.config import experiment_from_dict
+    from platoon.runner import simulate
+
+    d = {"name": "g", "plant": "ideal", "duration_s": 60.0, "step_s": 0.05,
+         "platoon": {"size": 6, "spacing_m": 10.0, "accel_max_mps2": 50.0,
+                     "decel_max_mps2": 50.0},
+         "leader": {"profile": "sinusoid", "speed_mps": 20.0, "amplitude_mps": 0.5,
+                    "frequency_hz": 0.1},
+         "controller": {"protocol": "compositional"}, "output": {"report": True}}
+    for k, v in change.items():
+        d[k] = {**d.get(k, {}), **v}
+    simulate(experiment_from_dict(d), tmp_path / "run")
+    text = (tmp_path / "run" / "report.html").read_text()
+    if reason is None:
+        assert "analytic response of this loop" in text and "withheld" not in text
+    else:
+        assert "analytic response of this loop" not in text
+        assert "analytic LTI response" not in text
+        assert "no analytic curve: the loop is not the LTI model" in text and reason in text
