@@ -582,6 +582,38 @@ def _verdict(ratios: list[float | None], tol: float) -> bool | None:
     return all(r is None or r <= 1 + tol for r in pairs)
 
 
+def resolve_discard(config: dict, discard_s: float | None) -> float:
+    """The start-up window: ``discard_s`` when given, else ``[output] discard_s``, else 0."""
+    if discard_s is None:
+        discard_s = _get(config, "output", "discard_s", default=0.0) or 0.0
+    return float(discard_s)
+
+
+def starts_off_equilibrium(config: dict) -> bool:
+    """Whether the configured initial state is away from the formation at one speed: then the
+    errors start with a transient that no leader input caused, which the strict Lp
+    definition (zero initial conditions) does not judge."""
+    ini = config.get("initial") or {}
+    err = np.atleast_1d(np.asarray(ini.get("spacing_error_m", 0.0) or 0.0, dtype=float))
+    if np.any(np.abs(err) > 0):
+        return True
+    speeds = ini.get("speeds_mps")
+    if speeds is not None and np.ptp(np.asarray(speeds, dtype=float)) > 0:
+        return True
+    return ini.get("positions_m") is not None
+
+
+def window_text(discard_s: float, off_equilibrium: bool) -> str:
+    """Which window the strict verdicts were judged on, in words."""
+    if discard_s > 0:
+        return f"strict verdicts and norms over t >= {discard_s:.4g} s (discard_s)"
+    if off_equilibrium:
+        return ("strict verdicts over the whole run, which starts off equilibrium: they "
+                "include the initial transient (set [output] discard_s to judge the response "
+                "after it)")
+    return "strict verdicts over the whole run (it starts in formation)"
+
+
 def _analytic_withheld(config: dict, comfort: dict[str, Any], safety: dict[str, Any]
                        ) -> list[str]:
     """:func:`platoon.frequency.analytic_withheld` with what the run itself showed."""
@@ -688,7 +720,7 @@ def run_metrics(
     *,
     tol: float = DEFAULT_TOL,
     floor_m: float = DEFAULT_FLOOR_M,
-    discard_s: float = 0.0,
+    discard_s: float | None = None,
 ) -> dict[str, Any]:
     r"""String-stability, safety, comfort and energy figures of one run (``metrics.json``).
 
@@ -712,8 +744,10 @@ def run_metrics(
     floor_m : float
         Error level (peak, m; and ``floor_m * sqrt(T)`` for L2) below which nothing is
         measurable.
-    discard_s : float
-        Start-up time excluded from the error norms.
+    discard_s : float, optional
+        Start-up time excluded from the error norms and strict verdicts; default: the
+        configuration's ``[output] discard_s`` (0 when absent).  ``string_stability.window``
+        says which window was used and whether the run started off equilibrium.
 
     Returns
     -------
@@ -736,6 +770,7 @@ def run_metrics(
     missing = [c for c in REQUIRED_COLUMNS if c not in trajectories.columns]
     if missing:
         raise InputError(f"trajectories miss column(s) {', '.join(missing)}")
+    discard_s = resolve_discard(config, discard_s)
     traj = trajectories.sort_values(["vehicle", "time_s"], kind="stable")
     n = int(traj["vehicle"].nunique())
     if n < 2:
@@ -857,6 +892,11 @@ def _assemble(
             "tolerance_rel": tol,
             "error_floor_m": floor_m,
             "discard_s": discard_s,
+            "window": {
+                "discard_s": discard_s,
+                "starts_off_equilibrium": starts_off_equilibrium(config),
+                "text": window_text(discard_s, starts_off_equilibrium(config)),
+            },
             "per_vehicle": per_vehicle,
             "head_to_tail_ratio_l2": _finite(head_tail("l2_error", floor_l2)),
             "head_to_tail_ratio_linf": _finite(head_tail("peak_abs_error_m", floor_m)),
@@ -1066,7 +1106,7 @@ def run_metrics_from_parquet(
     *,
     tol: float = DEFAULT_TOL,
     floor_m: float = DEFAULT_FLOOR_M,
-    discard_s: float = 0.0,
+    discard_s: float | None = None,
 ) -> dict[str, Any]:
     """:func:`run_metrics` of a ``trajectories.parquet`` written by the runner, read one row
     group at a time (memory for one row group, whatever the run's length).
@@ -1078,6 +1118,7 @@ def run_metrics_from_parquet(
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    discard_s = resolve_discard(config, discard_s)
     try:
         pf = pq.ParquetFile(path)
     except (OSError, pa.ArrowException) as exc:

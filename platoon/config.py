@@ -267,10 +267,13 @@ class SumoSpec:
 
 @dataclass(frozen=True)
 class OutputSpec:
-    """What the run writes: every ``log_every``-th step is logged."""
+    """What the run writes: every ``log_every``-th step is logged.  ``discard_s``: start-up
+    time left out of the strict Lp verdicts and error norms (a run starting off equilibrium
+    is judged on its response after the transient, as the definition means)."""
 
     log_every: int = 1
     report: bool = True
+    discard_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -554,6 +557,9 @@ def validate(exp: Experiment, file: str) -> None:
     if exp.output.log_every < 1:
         raise InputError(f"{exp.output.log_every!r} must be >= 1", file=file,
                          field="output.log_every")
+    if not 0.0 <= exp.output.discard_s < exp.duration_s:
+        raise InputError(f"{exp.output.discard_s!r} must be >= 0 s and below duration_s "
+                         f"({exp.duration_s!r} s)", file=file, field="output.discard_s")
     s = exp.sumo
     if not 0 <= s.speed_mode <= 127:
         raise InputError(f"{s.speed_mode!r} is not a SUMO speed mode; allowed: integers 0..127 "

@@ -499,6 +499,9 @@ def _run_headline(label: str, metrics: dict[str, Any]) -> str:
     else:
         trend = f"grows {_growth_text(metrics).replace('polynomial', 'polynomially', 1)}"
         trend = trend.replace("geometric", "geometrically", 1) + " along the platoon"
+    window = ss.get("window") or {}
+    if window.get("discard_s") or window.get("starts_off_equilibrium"):
+        verdict += f" ({window['text']})"
     sentence = f"{label}: {verdict}; the peak spacing error {trend}{ratio}."
     return f"{_outcome_prefix(metrics)}{sentence}{_unsettled_text(metrics)}"
 

@@ -142,3 +142,45 @@ def test_saturation_that_acted_and_cut_ins_withhold_it_too():
     g = run_metrics(traj, cfg)["string_stability"]["growth"]
     assert g["basis"] == "empirical"
     assert any("saturated" in w for w in g["analytic_withheld"])
+
+
+def test_discard_s_judges_the_response_after_an_off_equilibrium_start():
+    """Errors that start off equilibrium (decaying 2, 1, 0.5, ... m) and then carry a leader
+    oscillation growing down the string: over the whole run the transient decides the strict
+    verdict (ratios < 1), after discard_s the leader's disturbance does (ratios > 1)."""
+    m = 5
+    i = np.arange(1, m + 1)
+    transient = np.exp(-T)[:, None] * (2.0 * 0.5 ** (i - 1))[None, :]
+    steady = np.sin(W0 * T)[:, None] * (0.1 * 1.2 ** (i - 1))[None, :]
+    errors = transient + steady
+    cfg = {"name": "d", "initial": {"spacing_error_m": [0.0, 2.0, 1.0, 0.5, 0.25, 0.125]},
+           "controller": {"protocol": "conventional"}}
+    whole = run_metrics(synthetic(errors, T), cfg)["string_stability"]
+    assert whole["window"]["starts_off_equilibrium"] is True
+    assert "include the initial transient" in whole["window"]["text"]
+    assert whole["strict_linf"] is True
+    cfg["output"] = {"discard_s": 30.0}
+    after = run_metrics(synthetic(errors, T), cfg)["string_stability"]
+    assert after["discard_s"] == 30.0 and "t >= 30 s" in after["window"]["text"]
+    assert after["strict_linf"] is False
+    ratios = [v["ratio_linf"] for v in after["per_vehicle"][1:]]
+    np.testing.assert_allclose(ratios, 1.2, rtol=1e-3)
+    # an explicit argument wins over the configuration
+    again = run_metrics(synthetic(errors, T), cfg, discard_s=0.0)["string_stability"]
+    assert again["strict_linf"] is True
+
+
+def test_discard_s_is_a_checked_experiment_field(tmp_path):
+    from platoon.config import experiment_from_dict
+    from platoon.errors import InputError
+    from platoon.runner import simulate
+
+    d = {"name": "w", "plant": "ideal", "duration_s": 20.0, "step_s": 0.05,
+         "platoon": {"size": 4}, "initial": {"spacing_error_m": [0.0, 1.0, 0.0, 0.0]},
+         "output": {"report": False, "discard_s": 10.0}}
+    res = simulate(experiment_from_dict(d), tmp_path / "r")
+    window = res.metrics["string_stability"]["window"]
+    assert window["discard_s"] == 10.0 and window["starts_off_equilibrium"] is True
+    d["output"]["discard_s"] = 20.0
+    with pytest.raises(InputError, match="output.discard_s"):
+        experiment_from_dict(d)
