@@ -338,3 +338,59 @@ def test_start_inside_a_junction_moves_to_the_next_edge():
     assert 2952.0 < snaps[0].position_m[2] < 2952.0 + 5.0
     check_continuity(snaps)
     check_leader_gap(snaps)
+
+
+def _highway_with(tmp_path, vehicle_xml: str):
+    d = tmp_path / "highway"
+    shutil.copytree(SCENARIOS / "highway", d)
+    rou = d / "highway.rou.xml"
+    rou.write_text(rou.read_text().replace("</routes>", f"    {vehicle_xml}\n</routes>"))
+    return load_scenario(d)
+
+
+def test_collision_teleport_is_an_event_and_loses_no_member_silently():
+    """SUMO's teleport action moves the collider away: a 'teleport' event names it."""
+    plant, _ = run(setup_for("highway", n=3, collision_action="teleport"), drive_into_leader,
+                   200)
+    kinds = [(e.kind, e.vehicle) for e in plant.events]
+    assert ("collision", "platoon.1") in kinds and ("teleport", "platoon.1") in kinds
+    assert kinds.index(("collision", "platoon.1")) < kinds.index(("teleport", "platoon.1"))
+
+
+def test_emergency_braking_is_an_event(tmp_path):
+    """A stopped car 60 m ahead; speed mode 27 lets SUMO brake beyond decel (to its
+    emergencyDecel 9 m/s^2): each member braking harder than its decel_max is reported once."""
+    sc = _highway_with(tmp_path, '<vehicle id="wall" route="platoon" depart="1" departLane="1" '
+                       'departPos="1060" departSpeed="0" insertionChecks="none"><stop '
+                       'lane="h0_1" endPos="1061" duration="100"/></vehicle>')
+    setup = SumoSetup.for_scenario(sc, 3, step_s=DT, speed_mode=27)
+    plant, snaps = run(setup, zero, 60)
+    hard = [e for e in plant.events if e.kind == "emergency-brake"]
+    assert [e.vehicle for e in hard] == ["platoon.0", "platoon.1", "platoon.2"]
+    decel = {e.vehicle: float(e.detail.split()[1]) for e in hard}
+    realised = -np.min([s.accel_mps2 for s in snaps], axis=0)
+    for i, vid in enumerate(setup.vehicle_ids):
+        assert decel[vid] > setup.decel_max_mps2[i]
+        assert realised[i] >= decel[vid] - 1e-9
+    # in speed mode 0 the law acts unmodified: nothing brakes for it, no such event
+    plant0, _ = run(replace(setup, speed_mode=0), zero, 60)
+    assert not [e for e in plant0.events if e.kind == "emergency-brake"]
+    assert plant0.status == "collision"
+
+
+def test_background_vehicle_in_the_insertion_footprint_is_removed(tmp_path):
+    """A car of the scenario's own traffic that sits where the platoon is inserted (after
+    2 s of warm-up) is removed with a 'removal' event, and the platoon starts in formation."""
+    sc = _highway_with(tmp_path, '<vehicle id="squatter" route="platoon" depart="0" '
+                       'departLane="1" departPos="935" departSpeed="25"/>')
+    setup = replace(SumoSetup.for_scenario(sc, 3, step_s=DT), warmup_s=2.0)
+    plant, snaps = run(setup, zero, 10)
+    removed = [e for e in plant.events if e.kind == "removal"]
+    assert [e.vehicle for e in removed] == ["squatter"]
+    assert plant.status == "ok"
+    np.testing.assert_allclose(snaps[0].gap_m[1:], 10.0, atol=1e-9)
+    # without the squatter nothing is removed
+    clean = replace(SumoSetup.for_scenario(load_scenario(SCENARIOS / "highway"), 3, step_s=DT),
+                    warmup_s=2.0)
+    plant, _ = run(clean, zero, 10)
+    assert not [e for e in plant.events if e.kind == "removal"]
