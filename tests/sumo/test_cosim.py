@@ -95,6 +95,9 @@ def test_paper_saturated_case_on_highway_ranks_conventional_worst(tmp_path):
     growth = {p: v[-1] / v[0] for p, v in peaks.items()}
     assert growth["conventional"] > 3 * max(growth["compositional"], growth["naive"])
     assert max(growth, key=growth.get) == "conventional"
+    # compositional and naive are different laws under saturation (d/dt sat(L1 x) carries the
+    # clip indicator): one check that holds for both would not see them coincide
+    assert np.abs(peaks["compositional"] - peaks["naive"]).max() > 0.2
 
 
 def test_collision_ends_control_cleanly(tmp_path):
