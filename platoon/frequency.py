@@ -170,10 +170,14 @@ def protocol_matrices(
 DENSE_SOLVE_MAX_ENTRIES = 2**22
 
 
-def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) -> np.ndarray:
-    r"""Position transfers :math:`X_i(j\omega)/X_0(j\omega)` of :math:`\ddot x = -A\dot x - Bx`.
+def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray,
+                         lag_s: np.ndarray | float = 0.0) -> np.ndarray:
+    r"""Position transfers :math:`X_i(j\omega)/X_0(j\omega)` of :math:`\ddot x = -A\dot x - Bx`
+    (with a first-order actuator lag :math:`\tau_i \dot a_i = u_i - a_i` on the followers
+    when ``lag_s`` is given: :math:`s^2 (1 + \tau_i s) X_i = U_i`).
 
-    Solves :math:`(s^2 I + s A_{ff} + B_{ff}) X_f = -(s A_{f0} + B_{f0})` for every
+    Solves :math:`(s^2 (I + s T) + s A_{ff} + B_{ff}) X_f = -(s A_{f0} + B_{f0})`,
+    :math:`T = \mathrm{diag}(\tau_1..\tau_{n-1})`, for every
     :math:`s = j\omega`: batched ``numpy.linalg.solve`` for small systems, a sparse LU
     (``scipy.sparse.linalg.spsolve``) per frequency when the batch would exceed
     :data:`DENSE_SOLVE_MAX_ENTRIES` (cost O(E) per frequency on a path-like graph).
@@ -182,6 +186,9 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) 
     ----------
     a, b : ndarray or sparse array, shape (n, n)
     omega : array_like, rad/s
+    lag_s : float or array_like, shape (n,)
+        Actuator lag per vehicle [s] (entry 0, the leader's, is not used: :math:`X_0` is the
+        leader's realised motion).
 
     Returns
     -------
@@ -190,12 +197,13 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) 
     """
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
     n = a.shape[0]
+    tau = np.broadcast_to(np.asarray(lag_s, dtype=float), (n,))[1:]
     lead = np.ones((1, omega.size), dtype=complex)
     if omega.size * (n - 1) ** 2 <= DENSE_SOLVE_MAX_ENTRIES:
         a, b = _dense(a), _dense(b)
         s = 1j * omega[:, None, None]
-        eye = np.eye(n - 1)
-        m = s**2 * eye + s * a[1:, 1:] + b[1:, 1:]
+        eye = np.diag(1.0 + 0j * tau)
+        m = s**2 * (eye + s * np.diag(tau)) + s * a[1:, 1:] + b[1:, 1:]
         rhs = -(s[:, :, 0] * a[1:, 0] + b[1:, 0])
         xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0]
         return np.vstack([lead, xf.T])
@@ -205,10 +213,11 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) 
     aff, bff = a[1:, 1:], b[1:, 1:]
     af0, bf0 = a[1:, [0]].toarray().ravel(), b[1:, [0]].toarray().ravel()
     eye = scipy.sparse.identity(n - 1, format="csc")
+    lag = scipy.sparse.diags_array(tau, format="csc")
     xf = np.empty((n - 1, omega.size), dtype=complex)
     for k, w in enumerate(omega):
         s = 1j * w
-        m = scipy.sparse.csc_array(s * s * eye + s * aff + bff)
+        m = scipy.sparse.csc_array(s * s * (eye + s * lag) + s * aff + bff)
         xf[:, k] = scipy.sparse.linalg.spsolve(m, -(s * af0 + bf0))
     return np.vstack([lead, xf])
 
@@ -232,6 +241,7 @@ def analytic_gamma(
     leader_weight: float = 1.0,
     edges: list | None = None,
     laplacians: tuple[np.ndarray, np.ndarray] | None = None,
+    lag_s: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     r"""Exact string transfer functions of an LTI protocol, at :math:`s = j\omega`.
 
@@ -260,6 +270,10 @@ def analytic_gamma(
     laplacians : (ndarray, ndarray), optional
         Explicit ``(n, n)`` Laplacians for :math:`L_1, L_2` (``topology="custom"``); gains
         still multiply them.
+    lag_s : float or array_like, shape (n,)
+        First-order actuator lag of the followers (see :func:`closed_loop_response`): the
+        second-order laws read only positions and speeds, so the lag enters the loop
+        exactly as :math:`s^2 (1 + \tau s)`.
 
     Returns
     -------
@@ -276,7 +290,7 @@ def analytic_gamma(
         lap1 = _sparse_laplacian(L1_topology or topology, n, **kw)
         lap2 = _sparse_laplacian(L2_topology or topology, n, **kw)
     a, b = protocol_matrices(protocol, L1_gain * lap1, L2_gain * lap2)
-    x = closed_loop_response(a, b, omega)
+    x = closed_loop_response(a, b, omega, lag_s)
     # an amplifying string overflows far down a long platoon: those entries are inf / nan
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if signal == "speed_mps":
@@ -535,6 +549,22 @@ def unmodelled_dynamics(config: dict) -> list[str]:
     return out
 
 
+def _follower_lags(config: dict, n: int) -> np.ndarray:
+    """``actuation.lag_s`` as one lag per vehicle (a number applies to every follower)."""
+    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
+    if lag.size == 1:
+        return np.broadcast_to(lag, (n,))
+    # a longer string (analytic_error_amplitudes) repeats the last follower's lag
+    return np.r_[lag, np.full(max(n - lag.size, 0), lag[-1])][:n]
+
+
+def _lti_unmodelled(config: dict) -> list[str]:
+    """:func:`unmodelled_dynamics` of a second-order paper law: its analytic model includes a
+    first-order actuator lag (exactly: the law reads positions and speeds only)."""
+    order2 = int(config.get("controller", {}).get("order", 2)) == 2
+    return [d for d in unmodelled_dynamics(config) if not (order2 and d == "actuator lag")]
+
+
 def analytic_gamma_for_config(
     config: dict, omega: np.ndarray, signal: str = "spacing_error_m"
 ) -> np.ndarray | None:
@@ -552,7 +582,7 @@ def analytic_gamma_for_config(
         return _peer_gamma_for_config(config, omega)
     if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
         return None
-    if unmodelled_dynamics(config):
+    if _lti_unmodelled(config):
         return None
     if l2.get("kind", "linear") != "linear":
         return None
@@ -571,6 +601,7 @@ def analytic_gamma_for_config(
             lookahead=int(ctl.get("lookahead", 2)),
             leader_weight=float(ctl.get("leader_weight", 1.0)),
             edges=ctl.get("edges"),
+            lag_s=_follower_lags(config, n),
         )
     except (InputError, np.linalg.LinAlgError):
         return None
@@ -639,7 +670,7 @@ def analytic_withheld(
             kind = ctl.get(label, {}).get("kind", "linear")
             if kind != "linear":
                 out.append(f"controller.{label} is {NOT_LTI_KINDS.get(kind, kind)}")
-        out += unmodelled_dynamics(config)
+        out += _lti_unmodelled(config)
     else:
         out.append(f"protocol {protocol!r} has no analytic model here")
     if saturated_time_share:

@@ -234,3 +234,45 @@ def test_composition_order_is_l2_after_l1(protocol, top1, top2):
     x = np.vstack([np.ones((1, omega.size)), xf])
     e = x[:-1] - x[1:]
     np.testing.assert_allclose(got[1:], e[1:] / e[:-1], rtol=1e-9)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "conventional"])
+@pytest.mark.parametrize("topology", ["predecessor", "bidirectional"])
+def test_actuator_lag_matches_an_independent_state_space_loop(protocol, topology):
+    """With tau_i a_i' = u_i - a_i, the second-order laws (positions and speeds only) close
+    s^2 (1 + tau_i s) X_i = U_i: against (sI - A)^-1 B of the state-space loop (x, v, a)
+    built from the controller code, heterogeneous lags included."""
+    import controllers as ctl
+
+    n = 6
+    graph = {"predecessor": ctl.predecessor_following(n),
+             "bidirectional": ctl.bidirectional_path(n)}[topology]
+    law = ctl.PROTOCOLS[protocol](ctl.Linear(graph, 1.3), ctl.Linear(graph, 0.7))
+    eye, zero = np.eye(n), np.zeros(n)
+    kx = np.column_stack([law.accel(0.0, eye[k], zero) for k in range(n)])  # u = kx x + kv v
+    kv = np.column_stack([law.accel(0.0, zero, eye[k]) for k in range(n)])
+    tau = np.array([0.0, 0.3, 0.5, 0.2, 0.4, 0.6])
+    f = slice(1, n)
+    m = n - 1
+    # state (x_f, v_f, a_f); input: the leader's x0 and v0 (v0 = s x0 in the frequency domain)
+    a_mat = np.zeros((3 * m, 3 * m))
+    a_mat[:m, m:2 * m] = np.eye(m)
+    a_mat[m:2 * m, 2 * m:] = np.eye(m)
+    a_mat[2 * m:, :m] = kx[f, f] / tau[f, None]
+    a_mat[2 * m:, m:2 * m] = kv[f, f] / tau[f, None]
+    a_mat[2 * m:, 2 * m:] = -np.eye(m) / tau[f, None]
+    b_mat = np.zeros((3 * m, 2))
+    b_mat[2 * m:, 0] = kx[f, 0] / tau[f]
+    b_mat[2 * m:, 1] = kv[f, 0] / tau[f]
+    c_mat = np.hstack([np.eye(m), np.zeros((m, 2 * m))])
+    omega = np.logspace(-2, 1, 60)
+    xf = np.empty((m, omega.size), dtype=complex)
+    for k, w in enumerate(omega):
+        s = 1j * w
+        xf[:, k] = c_mat @ np.linalg.solve(s * np.eye(3 * m) - a_mat, b_mat @ [1.0, s])
+    x = np.vstack([np.ones((1, omega.size)), xf])
+    e = x[:-1] - x[1:]
+    got = analytic_gamma(protocol, n, omega, topology, 1.3, 0.7, lag_s=tau)
+    np.testing.assert_allclose(got[1:], e[1:] / e[:-1], rtol=1e-8)
+    # and the lag matters: without it the answer differs
+    assert np.abs(analytic_gamma(protocol, n, omega, topology, 1.3, 0.7)[1:] - got[1:]).max() > 0.05

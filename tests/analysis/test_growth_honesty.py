@@ -109,7 +109,7 @@ def test_a_step_leader_is_judged_on_the_worst_case_over_frequency():
 @pytest.mark.parametrize(("change", "reason"), [
     ({"controller": {"L1": {"kind": "saturated", "limit": 1.0}}}, "L1 is saturated"),
     ({"controller": {"L2": {"kind": "time-varying"}}}, "time-varying graph"),
-    ({"actuation": {"lag_s": 0.5}}, "actuator lag"),
+    ({"controller": {"order": 3}, "actuation": {"lag_s": 0.5}}, "controller.order = 3"),
     ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.05}}, "V2V delay"),
     ({"comms": {"enabled": True, "loss": 0.1, "beacon_interval_s": 0.05}}, "loss"),
 ])
@@ -117,8 +117,7 @@ def test_not_lti_loops_withhold_the_analytic_model_and_say_why(change, reason):
     cfg = highway_config()
     for section, values in change.items():
         if section == "controller":
-            for label, spec in values.items():
-                cfg["controller"][label] = spec
+            cfg["controller"].update(values)
         else:
             cfg[section] = values
     why = analytic_withheld(cfg)
