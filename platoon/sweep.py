@@ -63,13 +63,6 @@ nothing that was finished.  A rerun refuses a directory holding a different plan
 attempt/trash directories and half-written run directories, skips finished runs and redoes the
 missing ones (and, with ``--retry-failed``, those whose status is ``failed``, ``timeout`` or
 ``crashed``).
-
-Test-only fault injection
--------------------------
-The child entry point (and nothing else) reads ``PLATOON_TEST_FAULT``, a comma-separated list
-of ``KIND:RUN_ID`` with KIND in ``abort`` (``os.abort()``), ``hang`` (sleep forever), ``fail``
-(raise) or ``exit`` (``os._exit(3)``), applied at the first simulation step of that run.  It
-exists for the test suite only.
 """
 
 from __future__ import annotations
@@ -115,9 +108,6 @@ STDERR_LOG = "stderr.log"
 FAILED_STATUSES = ("failed", "timeout", "crashed")
 #: Columns that differ between identical sweeps (wall-clock times).
 WALL_TIME_COLUMNS = ("wall_time_s", "metrics.wall_time_s")
-#: Test-only fault injection, read by the child entry point only (see the module docstring).
-FAULT_ENV = "PLATOON_TEST_FAULT"
-FAULT_KINDS = ("abort", "hang", "fail", "exit")
 #: Seconds to wait for a Dask scheduler before refusing the address.
 SCHEDULER_TIMEOUT_S = 5.0
 STDERR_TAIL_CHARS = 4000
@@ -687,34 +677,6 @@ def _die_with_parent(parent_pid: int | None) -> None:
         os._exit(70)  # the parent died before we could arm the death signal
 
 
-def _fault_hook(run_id: str):
-    """The test-only fault of ``PLATOON_TEST_FAULT`` for ``run_id`` (or None)."""
-    spec = os.environ.get(FAULT_ENV, "")
-    kinds = [item.split(":", 1)[0] for item in spec.split(",")
-             if ":" in item and item.split(":", 1)[1] == run_id]
-    if not kinds:
-        return None
-    kind = kinds[0]
-    if kind not in FAULT_KINDS:
-        raise InputError(f"{kind!r} is not a fault; allowed: {', '.join(FAULT_KINDS)}",
-                         field=FAULT_ENV)
-
-    def hook(k: int, snapshot: Any) -> None:
-        if k != 0:
-            return
-        print(f"test fault {kind!r} injected into {run_id}", file=sys.stderr, flush=True)
-        if kind == "abort":
-            os.abort()
-        elif kind == "hang":
-            while True:
-                time.sleep(3600)
-        elif kind == "exit":
-            os._exit(3)
-        raise RuntimeError(f"test fault injected into {run_id}")
-
-    return hook
-
-
 def _child_main() -> int:
     """Entry point of one run's child process: the request comes as JSON on stdin."""
     request = json.loads(sys.stdin.buffer.read())
@@ -723,9 +685,8 @@ def _child_main() -> int:
         from platoon.config import experiment_from_dict
         from platoon.runner import simulate
 
-        hook = _fault_hook(request["run_id"])
         exp = experiment_from_dict(request["experiment"], file=request["file"])
-        simulate(exp, Path(request["out"]), file=request["file"], quiet=True, hook=hook)
+        simulate(exp, Path(request["out"]), file=request["file"], quiet=True)
     except BaseException as exc:  # every failure becomes a record
         import traceback
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,19 @@ name = "four"
 "controller.protocol" = ["compositional", "conventional"]
 "platoon.size" = [3, 4]
 """
+
+
+#: Fault injection lives in the tests: ``faults/sitecustomize.py`` on the run children's
+#: ``PYTHONPATH`` wraps ``platoon.runner.simulate`` for the runs ``PLATOON_TEST_FAULT`` names.
+FAULTS_DIR = Path(__file__).resolve().parent / "faults"
+FAULT_ENV = "PLATOON_TEST_FAULT"
+
+
+def inject_faults(monkeypatch: pytest.MonkeyPatch, spec: str) -> None:
+    """Make the sweep's run children meet ``spec`` (``KIND:RUN_ID,...``)."""
+    monkeypatch.setenv(FAULT_ENV, spec)
+    rest = os.environ.get("PYTHONPATH")
+    monkeypatch.setenv("PYTHONPATH", str(FAULTS_DIR) + (os.pathsep + rest if rest else ""))
 
 
 def write(tmp: Path, text: str, name: str = "sweep.toml") -> Path:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pandas as pd
-from conftest import FOUR, write
+from conftest import FOUR, inject_faults, write
 
-from platoon.sweep import FAULT_ENV, comparable, load_results, run_sweep
+from platoon.sweep import comparable, load_results, run_sweep
 
 
 def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
@@ -37,7 +37,7 @@ def test_dask_cluster_agrees_with_local_processes(reference, standard_sweep, tmp
 
     # the workers' run children inherit this; it names a run of FOUR only
     crash = "0002-protocol=conventional-size=3-rep=0"
-    monkeypatch.setenv(FAULT_ENV, f"abort:{crash}")
+    inject_faults(monkeypatch, f"abort:{crash}")
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
         result = run_sweep(standard_sweep, tmp_path / "dask",

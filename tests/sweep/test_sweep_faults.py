@@ -1,7 +1,7 @@
 """Isolation: a run that aborts its process and one that hangs are recorded; the rest finish.
 
-Faults are injected with the test-only ``PLATOON_TEST_FAULT`` variable, read only by the
-child entry point of one run.
+Faults are injected from the tests (``faults/sitecustomize.py`` on the children's PYTHONPATH,
+driven by ``PLATOON_TEST_FAULT``); the production code has no fault hook.
 """
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from __future__ import annotations
 import json
 
 import pandas as pd
-from conftest import FOUR, write
+from conftest import FAULT_ENV, FOUR, inject_faults, write
 
 from platoon.cli import main
-from platoon.sweep import FAULT_ENV, RESULT, load_results, load_sweep
+from platoon.sweep import RESULT, load_results, load_sweep
 
 ABORT = "0001-protocol=compositional-size=4-rep=0"
 HANG = "0002-protocol=conventional-size=3-rep=0"
@@ -26,7 +26,7 @@ def test_abort_and_hang_are_isolated_then_retried(tmp_path, monkeypatch, capsys)
     path = write(tmp_path, FOUR)
     out = tmp_path / "out"
     argv = ["sweep", str(path), "--out", str(out), "--workers", "2", "--quiet"]
-    monkeypatch.setenv(FAULT_ENV, f"abort:{ABORT},hang:{HANG}")
+    inject_faults(monkeypatch, f"abort:{ABORT},hang:{HANG}")
     assert main([*argv, "--timeout-per-run", "6"]) == 1  # some runs failed
     res = load_results(out).set_index("run_id")
     assert len(res) == 4
@@ -72,7 +72,7 @@ def test_a_failing_run_is_recorded_with_its_error(tmp_path, monkeypatch):
     text = FOUR.replace('"platoon.size" = [3, 4]', '"platoon.size" = [3]')
     path = write(tmp_path, text)
     fail = "0000-protocol=compositional-size=3-rep=0"
-    monkeypatch.setenv(FAULT_ENV, f"fail:{fail},exit:0001-protocol=conventional-size=3-rep=0")
+    inject_faults(monkeypatch, f"fail:{fail},exit:0001-protocol=conventional-size=3-rep=0")
     result = run_sweep(path, tmp_path / "out", workers=2, report=False)
     res = result.results.set_index("run_id")
     assert res.loc[fail, "status"] == "failed"
