@@ -579,6 +579,12 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
             detail.insert(0, f"exponent {g['exponent']:.2f}")
         if group(m) == "geometric" and g.get("ratio_per_vehicle") is not None:
             detail.insert(0, f"x{g['ratio_per_vehicle']:.3f} per vehicle")
+        if g.get("analytic") is not None:
+            detail.append(f"analytic, peak at follower {g['analytic']['peak_follower']}")
+        elif g.get("basis") == "empirical":
+            detail.append(f"empirical, {g.get('followers')} followers")
+        if group(m) == "indeterminate" and g.get("undecided_reason"):
+            detail.append(g["undecided_reason"])
         groups.setdefault(group(m), []).append(f"{lab} ({', '.join(d for d in detail if d)})")
     phrases = {
         "flat": "do not grow down the platoon under",
@@ -586,7 +592,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
         "polynomial": "grow polynomially under",
         "geometric": "grow geometrically under",
         "unsettled": "cannot be judged yet (still travelling down the platoon) under",
-        "indeterminate": "have no growth class (too few vehicles) under",
+        "indeterminate": "have no growth class under",
     }
     clauses = [f"{phrases[k]} {' and '.join(v)}" for k, v in groups.items()]
     sentence = "Spacing errors " + "; ".join(clauses) + "."
