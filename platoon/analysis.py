@@ -486,6 +486,8 @@ def analytic_growth(config: dict, withheld: list[str], *, tol: float = DEFAULT_T
     if withheld or not isinstance(n, int) or n < 3:
         return None
     longest = max(fq.ANALYTIC_GROWTH_FOLLOWERS, n - 1)
+    if _get(config, "controller", "topology") == "custom":
+        longest = n - 1  # explicit edges describe this platoon only: no longer string
     try:
         got = fq.analytic_error_amplitudes(config, longest)
     except (InputError, np.linalg.LinAlgError):
