@@ -40,7 +40,6 @@ with :math:`L_1 = L_2 = L_{\mathrm{path}}` has :math:`E_i = i\, s^2 (s+1)^{-(i+1
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -63,62 +62,28 @@ LTI_PROTOCOLS = ("compositional", "conventional", "naive")
 DEFAULT_DISCARD_FRACTION = 0.1
 
 
-def _local_laplacian(
-    topology: str, n: int, lookahead: int = 2, leader_weight: float = 1.0
-) -> scipy.sparse.csr_array:
-    """Sparse ``(n, n)`` Laplacian, row 0 (leader) zero; same conventions as ``controllers``."""
-    rows: list[int] = []
-    cols: list[int] = []
-    weights: list[float] = []
-    for i in range(1, n):
-        if topology == "predecessor":
-            nbrs = [(i - 1, 1.0)]
-        elif topology == "bidirectional":
-            nbrs = [(i - 1, 1.0)] + ([(i + 1, 1.0)] if i + 1 < n else [])
-        elif topology == "leader-predecessor":
-            # vehicle 1's predecessor is the leader: its single edge carries both weights
-            nbrs = [(i - 1, 1.0), (0, leader_weight)]
-        elif topology == "lookahead":
-            nbrs = [(j, 1.0) for j in range(i - lookahead, i) if j >= 0]
-        elif topology == "absolute":
-            nbrs = [(0, 1.0)]
-        else:
-            raise InputError(
-                f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}",
-                field="topology",
-            )
-        for j, w in nbrs:
-            rows.append(i)
-            cols.append(j)
-            weights.append(w)
-    adj = scipy.sparse.csr_array((weights, (rows, cols)), shape=(n, n))  # duplicates summed
-    deg = scipy.sparse.diags_array(np.asarray(adj.sum(axis=1)).ravel())
-    return scipy.sparse.csr_array(deg - adj)
+def _graph(topology: str, n: int, lookahead: int, leader_weight: float, edges: list | None):
+    """The ``controllers`` graph of a topology: the one Laplacian builder the laws use too."""
+    import controllers
 
-
-def _controllers_laplacian(
-    topology: str, n: int, lookahead: int, leader_weight: float
-) -> scipy.sparse.csr_array | None:
-    """The ``controllers`` package's Laplacian, when that package provides it with shape (n, n)."""
-    try:
-        import controllers
-
-        builders: dict[str, Callable[[], object]] = {
-            "predecessor": lambda: controllers.predecessor_following(n),
-            "bidirectional": lambda: controllers.bidirectional_path(n),
-            "leader-predecessor": lambda: controllers.leader_predecessor(
-                n, leader_weight=leader_weight
-            ),
-            "lookahead": lambda: controllers.lookahead(n, lookahead),
-        }
-        if topology not in builders:
-            return None
-        lap = scipy.sparse.csr_array(builders[topology]().laplacian)  # type: ignore[attr-defined]
-    except Exception:
-        return None
-    if lap.shape != (n, n) or np.any(lap[[0], :].toarray() != 0):
-        return None
-    return lap
+    if topology == "predecessor":
+        return controllers.predecessor_following(n)
+    if topology == "bidirectional":
+        return controllers.bidirectional_path(n)
+    if topology == "leader-predecessor":
+        return controllers.leader_predecessor(n, leader_weight=leader_weight)
+    if topology == "lookahead":
+        return controllers.lookahead(n, lookahead)
+    if topology == "absolute":
+        return controllers.from_edges(n, [(i, 0, 1.0) for i in range(1, n)], name="absolute")
+    if topology == "custom":
+        if not edges:
+            raise InputError("topology 'custom' needs edges [[i, j, weight], ...]", field="edges")
+        return controllers.from_edges(n, [(int(i), int(j), float(w)) for i, j, w in edges])
+    raise InputError(
+        f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}, custom",
+        field="topology",
+    )
 
 
 def laplacian(
@@ -135,8 +100,9 @@ def laplacian(
     vehicle ``i`` measures vehicle ``j``: ``predecessor`` (j = i-1), ``bidirectional``
     (i-1 and i+1), ``leader-predecessor`` (i-1 and 0 with ``leader_weight``; vehicle 1's single
     edge carries ``1 + leader_weight``), ``lookahead`` (i-1, ..., i-lookahead), ``absolute``
-    (0 only), ``custom`` (``edges = [[i, j, weight], ...]``, i listens to j).  The
-    ``controllers`` package's graph is used when it is importable.
+    (0 only), ``custom`` (``edges = [[i, j, weight], ...]``, i listens to j).  Built by the
+    ``controllers`` package's graph constructors, the ones the laws themselves use, so the
+    analytic model and the simulated loop cannot drift apart.
 
     Parameters
     ----------
@@ -170,23 +136,13 @@ def _sparse_laplacian(
     """:func:`laplacian` as a CSR array (what :func:`analytic_gamma` works with)."""
     if n < 2:
         raise InputError(f"a platoon needs at least 2 vehicles, got n={n}", field="n")
-    if topology == "custom":
-        if not edges:
-            raise InputError("topology 'custom' needs edges [[i, j, weight], ...]", field="edges")
-        rows, cols, vals = [], [], []
-        for i, j, w in edges:
-            rows += [int(i), int(i)]
-            cols += [int(j), int(i)]
-            vals += [-float(w), float(w)]
-        return scipy.sparse.csr_array((vals, (rows, cols)), shape=(n, n))  # duplicates summed
-    if topology not in TOPOLOGIES:
-        raise InputError(
-            f"unknown topology {topology!r}; allowed: {', '.join(TOPOLOGIES)}", field="topology"
-        )
-    from_package = _controllers_laplacian(topology, n, lookahead, leader_weight)
-    if from_package is not None:
-        return from_package
-    return _local_laplacian(topology, n, lookahead, leader_weight)
+    import controllers
+
+    try:
+        graph = _graph(topology, n, lookahead, leader_weight, edges)
+    except controllers.GraphError as exc:
+        raise InputError(str(exc), field="edges" if topology == "custom" else "topology") from None
+    return scipy.sparse.csr_array(graph.laplacian, dtype=float)
 
 
 def protocol_matrices(
@@ -214,10 +170,14 @@ def protocol_matrices(
 DENSE_SOLVE_MAX_ENTRIES = 2**22
 
 
-def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) -> np.ndarray:
-    r"""Position transfers :math:`X_i(j\omega)/X_0(j\omega)` of :math:`\ddot x = -A\dot x - Bx`.
+def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray,
+                         lag_s: np.ndarray | float = 0.0) -> np.ndarray:
+    r"""Position transfers :math:`X_i(j\omega)/X_0(j\omega)` of :math:`\ddot x = -A\dot x - Bx`
+    (with a first-order actuator lag :math:`\tau_i \dot a_i = u_i - a_i` on the followers
+    when ``lag_s`` is given: :math:`s^2 (1 + \tau_i s) X_i = U_i`).
 
-    Solves :math:`(s^2 I + s A_{ff} + B_{ff}) X_f = -(s A_{f0} + B_{f0})` for every
+    Solves :math:`(s^2 (I + s T) + s A_{ff} + B_{ff}) X_f = -(s A_{f0} + B_{f0})`,
+    :math:`T = \mathrm{diag}(\tau_1..\tau_{n-1})`, for every
     :math:`s = j\omega`: batched ``numpy.linalg.solve`` for small systems, a sparse LU
     (``scipy.sparse.linalg.spsolve``) per frequency when the batch would exceed
     :data:`DENSE_SOLVE_MAX_ENTRIES` (cost O(E) per frequency on a path-like graph).
@@ -226,6 +186,9 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) 
     ----------
     a, b : ndarray or sparse array, shape (n, n)
     omega : array_like, rad/s
+    lag_s : float or array_like, shape (n,)
+        Actuator lag per vehicle [s] (entry 0, the leader's, is not used: :math:`X_0` is the
+        leader's realised motion).
 
     Returns
     -------
@@ -234,12 +197,13 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) 
     """
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
     n = a.shape[0]
+    tau = np.broadcast_to(np.asarray(lag_s, dtype=float), (n,))[1:]
     lead = np.ones((1, omega.size), dtype=complex)
     if omega.size * (n - 1) ** 2 <= DENSE_SOLVE_MAX_ENTRIES:
         a, b = _dense(a), _dense(b)
         s = 1j * omega[:, None, None]
-        eye = np.eye(n - 1)
-        m = s**2 * eye + s * a[1:, 1:] + b[1:, 1:]
+        eye = np.diag(1.0 + 0j * tau)
+        m = s**2 * (eye + s * np.diag(tau)) + s * a[1:, 1:] + b[1:, 1:]
         rhs = -(s[:, :, 0] * a[1:, 0] + b[1:, 0])
         xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0]
         return np.vstack([lead, xf.T])
@@ -249,10 +213,11 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray) 
     aff, bff = a[1:, 1:], b[1:, 1:]
     af0, bf0 = a[1:, [0]].toarray().ravel(), b[1:, [0]].toarray().ravel()
     eye = scipy.sparse.identity(n - 1, format="csc")
+    lag = scipy.sparse.diags_array(tau, format="csc")
     xf = np.empty((n - 1, omega.size), dtype=complex)
     for k, w in enumerate(omega):
         s = 1j * w
-        m = scipy.sparse.csc_array(s * s * eye + s * aff + bff)
+        m = scipy.sparse.csc_array(s * s * (eye + s * lag) + s * aff + bff)
         xf[:, k] = scipy.sparse.linalg.spsolve(m, -(s * af0 + bf0))
     return np.vstack([lead, xf])
 
@@ -276,6 +241,7 @@ def analytic_gamma(
     leader_weight: float = 1.0,
     edges: list | None = None,
     laplacians: tuple[np.ndarray, np.ndarray] | None = None,
+    lag_s: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     r"""Exact string transfer functions of an LTI protocol, at :math:`s = j\omega`.
 
@@ -304,6 +270,10 @@ def analytic_gamma(
     laplacians : (ndarray, ndarray), optional
         Explicit ``(n, n)`` Laplacians for :math:`L_1, L_2` (``topology="custom"``); gains
         still multiply them.
+    lag_s : float or array_like, shape (n,)
+        First-order actuator lag of the followers (see :func:`closed_loop_response`): the
+        second-order laws read only positions and speeds, so the lag enters the loop
+        exactly as :math:`s^2 (1 + \tau s)`.
 
     Returns
     -------
@@ -320,7 +290,7 @@ def analytic_gamma(
         lap1 = _sparse_laplacian(L1_topology or topology, n, **kw)
         lap2 = _sparse_laplacian(L2_topology or topology, n, **kw)
     a, b = protocol_matrices(protocol, L1_gain * lap1, L2_gain * lap2)
-    x = closed_loop_response(a, b, omega)
+    x = closed_loop_response(a, b, omega, lag_s)
     # an amplifying string overflows far down a long platoon: those entries are inf / nan
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if signal == "speed_mps":
@@ -580,6 +550,22 @@ def unmodelled_dynamics(config: dict) -> list[str]:
     return out
 
 
+def _follower_lags(config: dict, n: int) -> np.ndarray:
+    """``actuation.lag_s`` as one lag per vehicle (a number applies to every follower)."""
+    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
+    if lag.size == 1:
+        return np.broadcast_to(lag, (n,))
+    # a longer string (analytic_error_amplitudes) repeats the last follower's lag
+    return np.r_[lag, np.full(max(n - lag.size, 0), lag[-1])][:n]
+
+
+def _lti_unmodelled(config: dict) -> list[str]:
+    """:func:`unmodelled_dynamics` of a second-order paper law: its analytic model includes a
+    first-order actuator lag (exactly: the law reads positions and speeds only)."""
+    order2 = int(config.get("controller", {}).get("order", 2)) == 2
+    return [d for d in unmodelled_dynamics(config) if not (order2 and d == "actuator lag")]
+
+
 def analytic_gamma_for_config(
     config: dict, omega: np.ndarray, signal: str = "spacing_error_m"
 ) -> np.ndarray | None:
@@ -597,7 +583,7 @@ def analytic_gamma_for_config(
         return _peer_gamma_for_config(config, omega)
     if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
         return None
-    if unmodelled_dynamics(config):
+    if _lti_unmodelled(config):
         return None
     if l2.get("kind", "linear") != "linear":
         return None
@@ -616,6 +602,7 @@ def analytic_gamma_for_config(
             lookahead=int(ctl.get("lookahead", 2)),
             leader_weight=float(ctl.get("leader_weight", 1.0)),
             edges=ctl.get("edges"),
+            lag_s=_follower_lags(config, n),
         )
     except (InputError, np.linalg.LinAlgError):
         return None
@@ -635,3 +622,103 @@ def sup_gamma_for_config(config: dict, omega: np.ndarray | None = None) -> SupGa
     mag = np.where(np.isfinite(mag), mag, -np.inf)
     row, col = np.unravel_index(np.argmax(mag), mag.shape)
     return SupGamma(float(mag[row, col]), float(grid[col]), int(row) + 1)
+
+
+#: Operator kinds that make the loop nonlinear or time varying, and why (the analytic curve
+#: is withheld for them).
+NOT_LTI_KINDS = {
+    "saturated": "saturated (sat(.) is nonlinear)",
+    "time-varying": "time-varying (a time-varying graph D(t) L)",
+    "delayed": "delayed relative feedback (a time-varying delay history)",
+    "gps": "GPS feedback (samples at random times: time varying)",
+}
+
+
+def analytic_withheld(
+    config: dict,
+    *,
+    saturated_time_share: float | None = None,
+    cut_ins: int = 0,
+) -> list[str]:
+    """Why the analytic :math:`|\\Gamma_i(j\\omega)|` does not describe a run's loop.
+
+    Parameters
+    ----------
+    config : dict
+        The run's resolved configuration.
+    saturated_time_share : float, optional
+        Share of logged instants with a follower's command clipped (``metrics.json``
+        ``comfort``); actuator saturation that acted makes the loop nonlinear.
+    cut_ins : int
+        Number of cut-in events: a stranger changing the graph makes the loop time varying.
+
+    Returns
+    -------
+    list of str
+        Empty when the analytic model is the loop's own (linear, time invariant, with every
+        dynamic it has modelled); otherwise one reason per missing piece, for the report.
+    """
+    ctl = config.get("controller", {})
+    protocol = ctl.get("protocol")
+    out: list[str] = []
+    n = config.get("platoon", {}).get("size")
+    if not isinstance(n, int) or n < 3:
+        out.append("fewer than 3 vehicles (no error ratio)")
+    if protocol in PEER_CLOSED_FORMS:
+        out += [d for d in unmodelled_dynamics(config) if d != "actuator lag"]
+    elif protocol in LTI_PROTOCOLS:
+        for label in ("L1", "L2"):
+            kind = ctl.get(label, {}).get("kind", "linear")
+            if kind != "linear":
+                out.append(f"controller.{label} is {NOT_LTI_KINDS.get(kind, kind)}")
+        out += _lti_unmodelled(config)
+    else:
+        out.append(f"protocol {protocol!r} has no analytic model here")
+    if saturated_time_share:
+        out.append(f"commands saturated {100 * saturated_time_share:.0f} % of the time "
+                   "(actuator limits: nonlinear)")
+    if cut_ins:
+        out.append(f"{cut_ins} cut-in(s) changed the graph (a time-varying Laplacian)")
+    return out
+
+
+#: Followers of the long string on which :func:`analytic_growth` judges the trend.
+ANALYTIC_GROWTH_FOLLOWERS = 200
+#: Frequency grid of the worst case over frequency [rad/s].
+ANALYTIC_GROWTH_OMEGA = np.logspace(-3, 1.5, 300)
+
+
+def analytic_error_amplitudes(config: dict, followers: int) -> tuple[np.ndarray, str] | None:
+    r"""Peak spacing errors along a string of ``followers`` by the analytic model, relative
+    to the first follower's.
+
+    With a sinusoidal leader of frequency :math:`\omega_0` the steady-state peak of
+    :math:`e_i` is :math:`|E_i(j\omega_0)|`, so :math:`a_i = |E_i/E_1|(j\omega_0) =
+    \prod_{k=2}^{i} |\Gamma_k(j\omega_0)|`; for any other leader the worst case over
+    frequency, :math:`a_i = \sup_\omega \prod_{k=2}^{i} |\Gamma_k(j\omega)|`.  Computed with
+    the configuration's own law on a string of ``followers`` (the platoon's size replaced).
+
+    Returns
+    -------
+    (ndarray, str) or None
+        ``a_1 .. a_followers`` (``a_1 = 1``) and the basis in words; None when the
+        configuration has no analytic model (:func:`analytic_withheld`).
+    """
+    cfg = dict(config)
+    cfg["platoon"] = {**config.get("platoon", {}), "size": int(followers) + 1}
+    leader = config.get("leader", {})
+    if leader.get("profile") == "sinusoid" and leader.get("frequency_hz"):
+        w0 = 2 * np.pi * float(leader["frequency_hz"])
+        omega = np.array([w0])
+        basis = f"|E_i/E_1| at the leader's {float(leader['frequency_hz']):.4g} Hz"
+    else:
+        omega = ANALYTIC_GROWTH_OMEGA
+        basis = "sup over frequency of |E_i/E_1|"
+    gamma = analytic_gamma_for_config(cfg, omega)
+    if gamma is None:
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        mag = np.abs(gamma[1:])  # Gamma_2 .. Gamma_M
+        prod = np.vstack([np.ones((1, omega.size)), np.cumprod(mag, axis=0)])
+        amp = np.nanmax(prod, axis=1)
+    return amp, basis

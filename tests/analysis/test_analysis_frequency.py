@@ -87,14 +87,25 @@ def test_compositional_equals_naive_for_linear_operators():
         np.testing.assert_allclose(comp, naive, rtol=1e-12, equal_nan=True)
 
 
-def test_local_laplacians_follow_controllers_conventions(lti):
-    for topology in ("predecessor", "bidirectional", "leader-predecessor"):
+def test_laplacians_follow_the_written_out_conventions(lti):
+    for topology in ("predecessor", "bidirectional", "leader-predecessor", "absolute"):
         np.testing.assert_array_equal(laplacian(topology, 6), lti.path_laplacian(topology, 6))
-    from platoon.frequency import _local_laplacian
+    la = laplacian("lookahead", 7, lookahead=2)
+    assert la[1].tolist() == [-1, 1, 0, 0, 0, 0, 0]
+    assert la[4].tolist() == [0, 0, -1, -1, 2, 0, 0]
 
-    for topology in ("predecessor", "bidirectional", "leader-predecessor", "lookahead"):
-        local = _local_laplacian(topology, 7).toarray()
-        np.testing.assert_array_equal(local, laplacian(topology, 7))
+
+def test_a_broken_graph_builder_is_an_error_not_a_silent_fallback(monkeypatch):
+    """There is one Laplacian builder (the controllers' graphs): a fault in it surfaces
+    instead of being replaced by another construction."""
+    import controllers
+
+    def broken(n):
+        raise controllers.GraphError("broken on purpose")
+
+    monkeypatch.setattr(controllers, "predecessor_following", broken)
+    with pytest.raises(InputError, match="broken on purpose"):
+        laplacian("predecessor", 5)
 
 
 def test_custom_edges_and_bad_names():
@@ -187,3 +198,81 @@ def test_sparse_and_dense_solves_agree(monkeypatch, protocol, topology):
     monkeypatch.setattr(fr, "DENSE_SOLVE_MAX_ENTRIES", 0)
     sparse = fr.closed_loop_response(a, b, OMEGA)
     np.testing.assert_allclose(sparse, dense, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "naive"])
+@pytest.mark.parametrize(("top1", "top2"), [("predecessor", "bidirectional"),
+                                            ("bidirectional", "leader-predecessor")])
+def test_composition_order_is_l2_after_l1(protocol, top1, top2):
+    """B = L2 L1, not L1 L2: only L1 and L2 on different graphs (which do not commute)
+    tell the two apart; A, B and then |Gamma| are derived from the controller code."""
+    import controllers as ctl
+    from platoon.frequency import protocol_matrices
+
+    n = 6
+    graphs = {"predecessor": ctl.predecessor_following(n),
+              "bidirectional": ctl.bidirectional_path(n),
+              "leader-predecessor": ctl.leader_predecessor(n)}
+    law = ctl.PROTOCOLS[protocol](ctl.Linear(graphs[top1], 1.3), ctl.Linear(graphs[top2], 0.7))
+    eye, zero = np.eye(n), np.zeros(n)
+    b_code = -np.column_stack([law.accel(0.0, eye[k], zero) for k in range(n)])
+    a_code = -np.column_stack([law.accel(0.0, zero, eye[k]) for k in range(n)])
+    lap1 = graphs[top1].laplacian.toarray()
+    lap2 = graphs[top2].laplacian.toarray()
+    assert np.abs(lap1 @ lap2 - lap2 @ lap1).max() > 0.1  # the graphs do not commute
+    a, b = protocol_matrices(protocol, 1.3 * lap1, 0.7 * lap2)
+    np.testing.assert_allclose(a, a_code, atol=1e-12)
+    np.testing.assert_allclose(b, b_code, atol=1e-12)
+    # |Gamma| through analytic_gamma against a dense solve of the code's own loop
+    omega = np.logspace(-2, 1, 40)
+    got = analytic_gamma(protocol, n, omega, L1_topology=top1, L2_topology=top2,
+                         L1_gain=1.3, L2_gain=0.7)
+    s = 1j * omega[:, None, None]
+    m = s**2 * np.eye(n - 1) + s * a_code[1:, 1:] + b_code[1:, 1:]
+    rhs = -(s[:, :, 0] * a_code[1:, 0] + b_code[1:, 0])
+    xf = np.linalg.solve(m, rhs[:, :, None])[:, :, 0].T
+    x = np.vstack([np.ones((1, omega.size)), xf])
+    e = x[:-1] - x[1:]
+    np.testing.assert_allclose(got[1:], e[1:] / e[:-1], rtol=1e-9)
+
+
+@pytest.mark.parametrize("protocol", ["compositional", "conventional"])
+@pytest.mark.parametrize("topology", ["predecessor", "bidirectional"])
+def test_actuator_lag_matches_an_independent_state_space_loop(protocol, topology):
+    """With tau_i a_i' = u_i - a_i, the second-order laws (positions and speeds only) close
+    s^2 (1 + tau_i s) X_i = U_i: against (sI - A)^-1 B of the state-space loop (x, v, a)
+    built from the controller code, heterogeneous lags included."""
+    import controllers as ctl
+
+    n = 6
+    graph = {"predecessor": ctl.predecessor_following(n),
+             "bidirectional": ctl.bidirectional_path(n)}[topology]
+    law = ctl.PROTOCOLS[protocol](ctl.Linear(graph, 1.3), ctl.Linear(graph, 0.7))
+    eye, zero = np.eye(n), np.zeros(n)
+    kx = np.column_stack([law.accel(0.0, eye[k], zero) for k in range(n)])  # u = kx x + kv v
+    kv = np.column_stack([law.accel(0.0, zero, eye[k]) for k in range(n)])
+    tau = np.array([0.0, 0.3, 0.5, 0.2, 0.4, 0.6])
+    f = slice(1, n)
+    m = n - 1
+    # state (x_f, v_f, a_f); input: the leader's x0 and v0 (v0 = s x0 in the frequency domain)
+    a_mat = np.zeros((3 * m, 3 * m))
+    a_mat[:m, m:2 * m] = np.eye(m)
+    a_mat[m:2 * m, 2 * m:] = np.eye(m)
+    a_mat[2 * m:, :m] = kx[f, f] / tau[f, None]
+    a_mat[2 * m:, m:2 * m] = kv[f, f] / tau[f, None]
+    a_mat[2 * m:, 2 * m:] = -np.eye(m) / tau[f, None]
+    b_mat = np.zeros((3 * m, 2))
+    b_mat[2 * m:, 0] = kx[f, 0] / tau[f]
+    b_mat[2 * m:, 1] = kv[f, 0] / tau[f]
+    c_mat = np.hstack([np.eye(m), np.zeros((m, 2 * m))])
+    omega = np.logspace(-2, 1, 60)
+    xf = np.empty((m, omega.size), dtype=complex)
+    for k, w in enumerate(omega):
+        s = 1j * w
+        xf[:, k] = c_mat @ np.linalg.solve(s * np.eye(3 * m) - a_mat, b_mat @ [1.0, s])
+    x = np.vstack([np.ones((1, omega.size)), xf])
+    e = x[:-1] - x[1:]
+    got = analytic_gamma(protocol, n, omega, topology, 1.3, 0.7, lag_s=tau)
+    np.testing.assert_allclose(got[1:], e[1:] / e[:-1], rtol=1e-8)
+    # and the lag matters: without it the answer differs
+    assert np.abs(analytic_gamma(protocol, n, omega, topology, 1.3, 0.7)[1:] - got[1:]).max() > 0.05
