@@ -659,6 +659,14 @@ def execute_run(task: dict) -> dict:
                 proc.wait()
     wall = time.perf_counter() - started
     stderr = _tail(attempt / STDERR_LOG)
+    if code != 0:
+        # SUMO's own output goes to the run's sumo.log (still its hidden temporary name when
+        # the child died): a C++ abort message is there, not on the child's stderr
+        for name in (".sumo.log.tmp", "sumo.log"):
+            said = _tail(attempt / name, STDERR_TAIL_CHARS // 2)
+            if said.strip():
+                stderr = f"{stderr}\n[SUMO's output, {name}]\n{said}"
+                break
     metrics: dict = {}
     if status is None:
         mfile = attempt / rd.METRICS

@@ -81,3 +81,33 @@ def test_a_failing_run_is_recorded_with_its_error(tmp_path, monkeypatch):
     other = res.loc["0001-protocol=conventional-size=3-rep=0"]
     assert other["status"] == "crashed" and other["returncode"] == 3
     assert result.failed == 2 and result.ran == 2
+
+
+SUMO_TWO = """
+name = "sumo-two"
+[base]
+plant = "sumo"
+duration_s = 2.0
+step_s = 0.1
+platoon.size = 3
+output.report = false
+sumo.scenario = "highway"
+sumo.extra_args = ["--verbose"]
+[grid]
+"controller.protocol" = ["compositional", "naive"]
+"""
+
+
+def test_a_sumo_run_that_aborts_keeps_sumos_own_output_in_its_record(tmp_path, monkeypatch):
+    """SUMO's output goes to the run's sumo.log (a hidden temporary name until the run ends
+    cleanly); when the child dies, its record still quotes what SUMO said."""
+    path = write(tmp_path, SUMO_TWO)
+    out = tmp_path / "out"
+    run_id = "0000-protocol=compositional-rep=0"
+    inject_faults(monkeypatch, f"abort:{run_id}")
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "--quiet"]) == 1
+    res = load_results(out).set_index("run_id")
+    assert res.loc[run_id, "status"] == "crashed"
+    tail = res.loc[run_id, "stderr_tail"]
+    assert "[SUMO's output, .sumo.log.tmp]" in tail and "Loading net-file" in tail, tail
+    assert res.drop(index=[run_id])["status"].eq("ok").all()
