@@ -222,6 +222,81 @@ def closed_loop_response(a: ArrayOrSparse, b: ArrayOrSparse, omega: np.ndarray,
     return np.vstack([lead, xf])
 
 
+def link_closed_loop_response(
+    protocol: str, w: np.ndarray, k1: float, k2: float, omega: np.ndarray,
+    lag_s: np.ndarray | float = 0.0, delay_s: float = 0.0, radar: bool = True,
+) -> np.ndarray:
+    r""":func:`closed_loop_response` of a paper law reading its neighbours through the V2V
+    model with a constant delay :math:`	au` (beacons every step) and, optionally, radar.
+
+    Per edge :math:`i \leftarrow j` the receiver reads the sender's position, speed and
+    intermediate value :math:`L_1x` through
+
+    .. math::  P_x = e^{-s	au}(1 + 	au s + 	au^2 s^2/2), \quad
+               P_v = e^{-s	au}(1 + 	au s), \quad P_e = e^{-s	au}
+
+    (the age-compensating prediction of :mod:`platoon.comms`), except on radar edges
+    (:math:`j = i - 1`), where position and speed are current (:math:`P = 1`).  With
+    :math:`W_x, W_v, W_e` the adjacency weighted by these and :math:`D` the degrees,
+    :math:`E = k_1 (D - W_x) X` and
+
+    * compositional: :math:`U = -k_2 (D (sX + E) - W_v sX - W_e E) - k_1 (D - W_v) sX`;
+    * naive serial: :math:`U = -(k_1 + k_2)(D - W_v) sX - k_2 (D - W_e) E`;
+    * conventional: :math:`U = -k_2 (D - W_v) sX - k_1 (D - W_x) X`;
+
+    with :math:`s^2(1 + 	au_i s) X_i = U_i` for the followers.  At :math:`	au = 0` this
+    is :math:`\ddot x = -A\dot x - Bx` of :func:`protocol_matrices` exactly.  The hold of a
+    packet between steps is left out (O(step) in phase).
+
+    Parameters
+    ----------
+    protocol : {"compositional", "naive", "conventional"}
+    w : ndarray (n, n)
+        Adjacency, ``w[i, j] > 0`` when ``i`` listens to ``j`` (both operators).
+    k1, k2 : float
+        Gains of L1 (positions) and L2.
+    omega : array_like, rad/s
+    lag_s : float or array_like (n,)
+    delay_s : float
+    radar : bool
+
+    Returns
+    -------
+    ndarray, complex, shape (n, len(omega))
+        :math:`X_i / X_0`; row 0 is 1.
+    """
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    w = np.asarray(w, dtype=float)
+    n = w.shape[0]
+    tau = np.broadcast_to(np.asarray(lag_s, dtype=float), (n,))[1:]
+    d = np.diag(w.sum(axis=1))
+    rad = np.zeros((n, n), dtype=bool)
+    if radar:
+        i = np.arange(1, n)
+        rad[i, i - 1] = True
+    out = np.empty((n, omega.size), dtype=complex)
+    out[0] = 1.0
+    for k, om in enumerate(omega):
+        s = 1j * om
+        delay = np.exp(-s * delay_s)
+        px = np.where(rad, 1.0, delay * (1 + delay_s * s + 0.5 * (delay_s * s) ** 2))
+        pv = np.where(rad, 1.0, delay * (1 + delay_s * s))
+        wx, wv, we = w * px, w * pv, w * delay
+        e = k1 * (d - wx)  # E = e X
+        if protocol == "compositional":
+            kmat = k2 * (d @ (s * np.eye(n) + e) - wv * s - we @ e) + k1 * (d - wv) * s
+        elif protocol == "naive":
+            kmat = (k1 + k2) * (d - wv) * s + k2 * (d - we) @ e
+        elif protocol == "conventional":
+            kmat = k2 * (d - wv) * s + k1 * (d - wx)
+        else:
+            raise InputError(f"protocol {protocol!r} has no LTI form; allowed: "
+                             f"{', '.join(LTI_PROTOCOLS)}", field="protocol")
+        m = s * s * np.diag(1 + s * tau) + kmat[1:, 1:]
+        out[1:, k] = np.linalg.solve(m, -kmat[1:, 0])
+    return out
+
+
 def _dense(m: ArrayOrSparse) -> np.ndarray:
     return m.toarray() if scipy.sparse.issparse(m) else np.asarray(m, dtype=float)
 
@@ -242,6 +317,8 @@ def analytic_gamma(
     edges: list | None = None,
     laplacians: tuple[np.ndarray, np.ndarray] | None = None,
     lag_s: np.ndarray | float = 0.0,
+    delay_s: float = 0.0,
+    radar: bool = True,
 ) -> np.ndarray:
     r"""Exact string transfer functions of an LTI protocol, at :math:`s = j\omega`.
 
@@ -274,6 +351,9 @@ def analytic_gamma(
         First-order actuator lag of the followers (see :func:`closed_loop_response`): the
         second-order laws read only positions and speeds, so the lag enters the loop
         exactly as :math:`s^2 (1 + \tau s)`.
+    delay_s, radar : float, bool
+        A constant V2V delay (beacons every step) and whether the predecessor is measured
+        by radar: :func:`link_closed_loop_response` (one graph for both operators).
 
     Returns
     -------
@@ -289,8 +369,17 @@ def analytic_gamma(
         kw = {"lookahead": lookahead, "leader_weight": leader_weight, "edges": edges}
         lap1 = _sparse_laplacian(L1_topology or topology, n, **kw)
         lap2 = _sparse_laplacian(L2_topology or topology, n, **kw)
-    a, b = protocol_matrices(protocol, L1_gain * lap1, L2_gain * lap2)
-    x = closed_loop_response(a, b, omega, lag_s)
+    if delay_s > 0:
+        if (lap1 != lap2).nnz:
+            raise InputError("a V2V delay is modelled for one graph of both operators",
+                             field="topology")
+        w = -_dense(lap1)
+        np.fill_diagonal(w, 0.0)
+        x = link_closed_loop_response(protocol, w, L1_gain, L2_gain, omega, lag_s, delay_s,
+                                      radar)
+    else:
+        a, b = protocol_matrices(protocol, L1_gain * lap1, L2_gain * lap2)
+        x = closed_loop_response(a, b, omega, lag_s)
     # an amplifying string overflows far down a long platoon: those entries are inf / nan
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if signal == "speed_mps":
@@ -563,7 +652,8 @@ def _lti_unmodelled(config: dict) -> list[str]:
     """:func:`unmodelled_dynamics` of a second-order paper law: its analytic model includes a
     first-order actuator lag (exactly: the law reads positions and speeds only)."""
     order2 = int(config.get("controller", {}).get("order", 2)) == 2
-    return [d for d in unmodelled_dynamics(config) if not (order2 and d == "actuator lag")]
+    modelled = ("actuator lag", "V2V delay") if order2 else ()
+    return [d for d in unmodelled_dynamics(config) if d not in modelled]
 
 
 def analytic_gamma_for_config(
@@ -603,9 +693,18 @@ def analytic_gamma_for_config(
             leader_weight=float(ctl.get("leader_weight", 1.0)),
             edges=ctl.get("edges"),
             lag_s=_follower_lags(config, n),
+            **_link_model(config),
         )
     except (InputError, np.linalg.LinAlgError):
         return None
+
+
+def _link_model(config: dict) -> dict:
+    """``delay_s`` and ``radar`` of a run's V2V link for :func:`analytic_gamma`."""
+    com = config.get("comms", {})
+    if not com.get("enabled"):
+        return {}
+    return {"delay_s": float(com.get("delay_s", 0.0)), "radar": bool(com.get("radar", True))}
 
 
 def sup_gamma_for_config(config: dict, omega: np.ndarray | None = None) -> SupGamma | None:

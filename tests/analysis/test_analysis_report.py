@@ -201,7 +201,10 @@ def test_build_reports_dispatch(tmp_path, monkeypatch, lti):
 @pytest.mark.parametrize(("change", "reason"), [
     ({}, None),
     ({"actuation": {"lag_s": 0.4}}, None),  # the lag is in the analytic model
-    ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.05}}, "V2V delay"),
+    # a constant delay with beacons every step is in the model; a beacon hold is not
+    ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.05}}, None),
+    ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.2}},
+     "V2V beacon hold"),
     ({"controller": {"protocol": "compositional",
                      "L1": {"kind": "saturated", "limit": 0.05}}}, "L1 is saturated"),
     ({"platoon": {"size": 6, "spacing_m": 10.0, "accel_max_mps2": 0.1,

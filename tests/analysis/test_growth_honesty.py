@@ -110,7 +110,7 @@ def test_a_step_leader_is_judged_on_the_worst_case_over_frequency():
     ({"controller": {"L1": {"kind": "saturated", "limit": 1.0}}}, "L1 is saturated"),
     ({"controller": {"L2": {"kind": "time-varying"}}}, "time-varying graph"),
     ({"controller": {"order": 3}, "actuation": {"lag_s": 0.5}}, "controller.order = 3"),
-    ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.05}}, "V2V delay"),
+    ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.2}}, "beacon hold"),
     ({"comms": {"enabled": True, "loss": 0.1, "beacon_interval_s": 0.05}}, "loss"),
 ])
 def test_not_lti_loops_withhold_the_analytic_model_and_say_why(change, reason):
