@@ -608,7 +608,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
         groups.setdefault(group(m), []).append(f"{lab} ({', '.join(d for d in detail if d)})")
     phrases = {
         "flat": "do not grow down the platoon under",
-        "levels": "level off within the platoon under",
+        "levels": "stay bounded (they rise to a peak within the platoon, then level off) under",
         "polynomial": "grow polynomially under",
         "geometric": "grow geometrically under",
         "unsettled": "cannot be judged yet (still travelling down the platoon) under",
@@ -622,7 +622,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     if early:  # what ended a run comes before any verdict; those verdicts are partial
         sentence = ("Runs cut short (their verdicts below are partial): " + " ".join(early)
                     + " " + sentence)
-    if not groups.keys() & {"flat", "unsettled", "indeterminate"}:
+    if not groups.keys() & {"flat", "levels", "unsettled", "indeterminate"}:
         sentence = "No controller keeps spacing errors from growing down the platoon. " + sentence
     collided = [lab for lab, m in items if m["safety"]["collisions"]]
     if collided:

@@ -232,3 +232,21 @@ def test_the_report_says_why_the_analytic_gamma_is_withheld(tmp_path, change, re
         assert "analytic response of this loop" not in text
         assert "analytic LTI response" not in text
         assert "no analytic curve: the loop is not the LTI model" in text and reason in text
+
+
+def test_a_bounded_best_controller_is_not_called_growing():
+    """When the best controller's errors rise to a peak within the platoon and level off
+    (bounded), the headline says so and does not open with 'No controller keeps spacing
+    errors from growing' (which read as a contradiction on the main job)."""
+    from platoon.report import comparison_headline
+
+    def metrics(cls, h2t):
+        return {"status": "ok", "n_vehicles": 8, "safety": {"collisions": 0, "overlap_steps": 0},
+                "string_stability": {"growth": {"class": cls, "settled_followers": 7,
+                                                "followers": 7},
+                                     "head_to_tail_ratio_linf": h2t}}
+
+    text = comparison_headline([("compositional", metrics("bounded", 3.1)),
+                                ("conventional", metrics("geometric", 12.4))])
+    assert not text.startswith("No controller keeps"), text
+    assert "stay bounded" in text and "compositional" in text.split("grow")[0], text
