@@ -55,6 +55,15 @@ __all__ = [
 CC_STANDSTILL_M = 2.0
 
 
+def _headways(headway_s: npt.ArrayLike, n: int) -> FloatArray:
+    """Per-vehicle time headways, finite and > 0 for every follower."""
+    h = np.broadcast_to(np.asarray(headway_s, dtype=np.float64), (n,)).copy()
+    if not (np.isfinite(h[1:]).all() and (h[1:] > 0).all()):
+        raise ControllerError(f"headway_s: must be finite and > 0, got "
+                              f"{np.asarray(headway_s).tolist()!r}")
+    return h
+
+
 def _positive(name: str, value: float, zero: bool = False) -> float:
     v = float(value)
     if not math.isfinite(v) or v < 0 or (v == 0 and not zero):
@@ -206,13 +215,10 @@ class ACC(PeerProtocol):
         super().__init__(n, offsets, accel_limits, step_s)
         p = params or ACCParams()
         self.params = p
-        h = headway_s
-        self.headway = np.broadcast_to(np.asarray(h, dtype=np.float64), (self.n,)).copy()
+        self.headway = _headways(headway_s, self.n)
         for name in ("lambda_per_s", "cruise_kp", "cruise_accel_mps2", "cruise_decel_mps2"):
             _positive(name, getattr(p, name))
         _positive("cruise_speed_mps", p.cruise_speed_mps, zero=True)
-        if not (np.isfinite(self.headway[1:]).all() and (self.headway[1:] > 0).all()):
-            raise ControllerError(f"headway_s: must be finite and > 0, got {h!r}")
 
     def _law(self, t, xt, v, a, link, first):
         p = self.params
@@ -320,10 +326,7 @@ class PloegCACC(PeerProtocol):
         self.params = p
         _positive("kp", p.kp)
         _positive("kd", p.kd)
-        h = headway_s
-        self.headway = np.broadcast_to(np.asarray(h, dtype=np.float64), (self.n,)).copy()
-        if not (np.isfinite(self.headway[1:]).all() and (self.headway[1:] > 0).all()):
-            raise ControllerError(f"headway_s: must be finite and > 0, got {h!r}")
+        self.headway = _headways(headway_s, self.n)
         self._state = np.zeros(self.n)
         self._held = np.zeros(self.n - 1)
 
@@ -388,8 +391,8 @@ class ConsensusCACC(PeerProtocol):
         self.params = p
         for name in ("b", "k_leader", "k_predecessor", "k_first"):
             _positive(name, getattr(p, name))
-        h = np.broadcast_to(np.asarray(headway_s, dtype=np.float64), (self.n,))
-        if not (np.isfinite(h[1:]).all() and (h[1:] > 0).all()) or np.ptp(h[1:]) > 0:
+        h = _headways(headway_s, self.n)
+        if np.ptp(h[1:]) > 0:
             raise ControllerError(f"headway_s: one finite value > 0 for every follower, got "
                                   f"{np.asarray(headway_s).tolist()!r}")
         self.headway = float(h[-1])
