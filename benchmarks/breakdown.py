@@ -31,7 +31,7 @@ def main() -> None:
     import controllers.protocols as protocols
     import platoon.rundir as rundir
     import platoon.runner as runner
-    import platoon.sumo as sumo
+    import platoon.sumo.plant as sumo
 
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 100
     steps = int(sys.argv[2]) if len(sys.argv) > 2 else 600

@@ -80,19 +80,15 @@ def _experiment(n: int, steps: int, **kw):
 def _sumo_command(exp, tmp: Path):
     """The exact SUMO command line and additional file that ``SumoPlant.start`` uses.
 
-    Built with the plant's own (private) helpers so that cases a, b and d drive the very
-    same SUMO configuration as the full platoon step c.
+    Built with the plant's own launch functions (:mod:`platoon.sumo.launch`) so that cases a,
+    b and d drive the very same SUMO configuration as the full platoon step c.
     """
-    from platoon.sumo import SumoPlant, _read_road
-    from platoon.sumo_setup import sumo_setup
+    from platoon.sumo import read_road, sumo_command, sumo_setup, write_additional
 
     setup = sumo_setup(exp, out_dir=tmp)
-    plant = SumoPlant(setup)
-    plant._tmp = tmp
-    plant._start_edge = []
-    road = _read_road(setup)
-    add = plant._write_additional(road)
-    return plant._command(road, add), setup
+    road = read_road(setup)
+    members = write_additional(setup, road, setup.vehicle_ids, 0.0, tmp)
+    return sumo_command(setup, road, members.path, tmp), setup
 
 
 # ----------------------------------------------------------------------------- workers

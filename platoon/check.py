@@ -1,6 +1,6 @@
 """``platoon check EXPERIMENT``: validate an experiment against its network, in seconds.
 
-Everything a run would refuse is refused here too (the same :func:`~platoon.sumo_setup.
+Everything a run would refuse is refused here too (the same :func:`~platoon.sumo.
 sumo_setup` and :meth:`~platoon.sumo.SumoPlant.start`: the configuration as SUMO resolves
 it, the route, the lanes, the warm-up and the insertion of every member), and then the plant
 is closed without a single controlled step. What it prints: the route (where it came from,
@@ -71,8 +71,7 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
         res.wall_s = time.perf_counter() - started
         out.append(f"checked in {res.wall_s:.2f} s")
         return res
-    from platoon.sumo import SumoPlant
-    from platoon.sumo_setup import sumo_setup
+    from platoon.sumo import SumoPlant, sumo_setup
 
     setup = sumo_setup(exp, str(path))
     with SumoPlant(setup) as plant:

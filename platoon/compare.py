@@ -28,8 +28,8 @@ def compare(
     contents are replaced when the comparison has finished."""
     import shutil
 
-    from platoon.cli import _out_dir, replacing, swap_in
     from platoon.preflight import blame_user, check_run
+    from platoon.rundir import output_dir, replacing, swap_in
 
     bad = [p for p in protocols if p not in CONTROLLER_NAMES]
     if bad or not protocols:
@@ -43,7 +43,7 @@ def compare(
     if len(set(protocols)) != len(protocols):
         raise InputError(f"{','.join(protocols)} names a protocol twice", field="--controllers")
     exp = load_experiment(experiment, overrides)
-    out = _out_dir(out, f"{exp.name}-compare", overwrite)
+    out = output_dir(out, f"{exp.name}-compare", overwrite)
     variants = [with_protocol(exp, p, str(experiment)) for p in protocols]
     for variant in variants:
         check_run(variant, str(experiment), allow_large=allow_large)
@@ -63,7 +63,7 @@ def compare(
 
                 outcome = run_outcome(res.metrics, to_dict(exp), res.events)
                 print(f"{p}: {res.status}. {outcome['text']}")
-        from platoon.report import write_comparison_report
+        from platoon.analysis.report import write_comparison_report
 
         report = write_comparison_report(run_dirs, target, labels=protocols, title=exp.name)
     except BaseException:

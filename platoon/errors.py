@@ -11,6 +11,8 @@ class InputError(ValueError):
     """
 
     def __init__(self, message: str, *, file: str | None = None, field: str | None = None):
+        #: the message without its ``file: field:`` prefix (what :meth:`readdressed` keeps)
+        self.reason = message
         self.file = file
         self.field = field
         prefix = ""
@@ -19,6 +21,17 @@ class InputError(ValueError):
         if field is not None:
             prefix += f"{field}: "
         super().__init__(prefix + message)
+
+    def readdressed(self, *, file: str | None = None, field: str | None = None,
+                    reason: str | None = None) -> InputError:
+        """The same refusal addressed to another file or field (or with another reason):
+        the parts are kept, so nothing is recovered by parsing the message."""
+        return InputError(self.reason if reason is None else reason, file=file, field=field)
+
+
+class MalformedFile(InputError):
+    """A file that does not parse (a network, a route file): SUMO may say more, in its own
+    terms, when it loads the same file."""
 
 
 class SimulationError(RuntimeError):

@@ -187,7 +187,7 @@ def check_run(exp: Experiment, file: str, *, allow_large: bool = False,
     return est
 
 
-#: ``_read_road`` field -> the experiment's ``[sumo]`` key it comes from.
+#: ``read_road`` field -> the experiment's ``[sumo]`` key it comes from.
 _ROAD_FIELDS = {"route": "route", "edges": "edges", "lane": "lane",
                 "depart_pos_m": "depart_pos_m"}
 
@@ -198,16 +198,14 @@ def check_road(exp: Experiment, file: str, roads: dict | None = None) -> None:
     An error about a value the user set in ``[sumo]`` (route, edges, lane,
     depart_pos_m) names the user's file and field, not the shipped scenario's file.
     """
-    from platoon.sumo import _read_road
-    from platoon.sumo_setup import sumo_setup
+    from platoon.sumo import read_road, sumo_setup
 
     try:
         setup = sumo_setup(exp, file)
     except InputError as exc:
         if exc.field == "sumo.depart_pos_m" and exp.sumo.depart_pos_m is None:
             # the departure position is the scenario's: what the user chose is the size
-            message = str(exc).split("sumo.depart_pos_m: ", 1)[-1]
-            raise InputError(f"{exp.platoon.size} vehicles do not fit: {message}", file=file,
+            raise InputError(f"{exp.platoon.size} vehicles do not fit: {exc.reason}", file=file,
                              field="platoon.size") from None
         raise
     if not setup.sumocfg.is_file():
@@ -220,7 +218,7 @@ def check_road(exp: Experiment, file: str, roads: dict | None = None) -> None:
     road = roads.get(key) if roads is not None else None
     if road is None:
         try:
-            road = _read_road(setup)
+            road = read_road(setup)
         except InputError as exc:
             raise _readdress(exc, exp, file) from None
         if roads is not None:
@@ -248,11 +246,8 @@ def _readdress(exc: InputError, exp: Experiment, file: str) -> InputError:
     value = getattr(exp.sumo, key) if key else None
     if key is None or (value is None and exp.sumo.sumocfg is None):
         return exc
-    prefix = f"{exc.file}: " if exc.file is not None else ""
-    prefix += f"{exc.field}: " if exc.field is not None else ""
-    message = str(exc)[len(prefix):] if str(exc).startswith(prefix) else str(exc)
     shown = f"{value!r}: " if value is not None else ""
-    return InputError(f"{shown}{message}", file=file, field=f"sumo.{key}")
+    return InputError(f"{shown}{exc.reason}", file=file, field=f"sumo.{key}")
 
 
 def with_partial_outputs(setup):
@@ -281,9 +276,7 @@ def blame_user(exc: InputError, exp: Experiment, file: str) -> InputError:
     message, and SUMO's own text stays below the first line."""
     if exp.plant != "sumo" or exc.file is None or exc.file == file:
         return exc
-    text = str(exc)
-    prefix = f"{exc.file}: " + (f"{exc.field}: " if exc.field is not None else "")
-    text = text[len(prefix):] if text.startswith(prefix) else text
+    text = exc.reason
     first, _, rest = text.partition("\n")
     if exc.field in _PLANT_FIELDS:
         field = _PLANT_FIELDS[exc.field]

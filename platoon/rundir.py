@@ -12,7 +12,9 @@ import csv
 import io
 import json
 import os
+import shutil
 import tempfile
+import uuid
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -21,6 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import tomli_w
 
+from platoon.errors import InputError
 from platoon.plant import Event
 
 CONFIG = "config.toml"
@@ -300,3 +303,87 @@ class TrajectoryLogger:
             self._writer.close()
             self._writer = None
         self._tmp.unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------ output directories
+
+
+def output_dir(path: Path | None, default: str, overwrite: bool) -> Path:
+    """The output directory of a command: ``path`` (``--out``) or ``runs/<default>``; refused
+    when it is a file, not empty without ``overwrite``, or not writable."""
+    out = path if path is not None else Path("runs") / default
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a directory", file=str(out))
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise InputError(
+            "output directory exists and is not empty; choose another --out or pass "
+            "--overwrite (nothing was changed)",
+            file=str(out),
+        )
+    check_writable(out, "--out" if path is not None else None)
+    return out
+
+
+def check_writable(out: Path, field: str | None = None) -> None:
+    """Refuse an output directory that cannot be created or written (before anything runs).
+
+    The nearest existing ancestor of ``out`` (``out`` itself when it exists) must be a
+    directory this user may write into.
+
+    Parameters
+    ----------
+    out : the output directory.
+    field : the option that named it (``--out``), for the message.
+
+    Raises
+    ------
+    InputError
+    """
+    probe = out.absolute()
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"cannot create {str(out)!r}: {str(probe)!r} is not a directory",
+                         file=str(out), field=field)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = "the output directory" if probe == out.absolute() else f"its parent {str(probe)!r}"
+        raise InputError(f"cannot write here: {what} is not writable by this user (permission "
+                         "denied); choose another --out", file=str(out), field=field)
+
+
+def replacing(out: Path, overwrite: bool) -> tuple[Path, bool]:
+    """Where to write a run that ``--overwrite`` replaces: a fresh hidden sibling of ``out``
+    (swapped in by :func:`swap_in` when the run ends), or ``out`` itself.
+
+    So ``--overwrite`` replaces the directory's whole contents — no stale report.html of the
+    old run beside the new data — and the old run survives a refused or failed new one.
+
+    Parameters
+    ----------
+    out : the output directory the user asked for.
+    overwrite : ``--overwrite`` was given.
+
+    Returns
+    -------
+    (Path, bool)
+        Where to write, and whether :func:`swap_in` must put it in place afterwards.
+    """
+    if overwrite and out.is_dir() and any(out.iterdir()):
+        return out.with_name(f".{out.name}.new-{uuid.uuid4().hex[:8]}"), True
+    return out, False
+
+
+def swap_in(new: Path, out: Path) -> None:
+    """Put the finished ``new`` directory in the place of ``out`` (old contents deleted).
+
+    Parameters
+    ----------
+    new : the finished directory (a sibling of ``out``, see :func:`replacing`).
+    out : the directory it replaces.
+    """
+    old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
+    os.replace(out, old)
+    os.replace(new, out)
+    shutil.rmtree(old, ignore_errors=True)

@@ -75,8 +75,7 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             lag_model=exp.actuation.lag_model,
         )
     from platoon.preflight import with_partial_outputs
-    from platoon.sumo import SumoPlant
-    from platoon.sumo_setup import sumo_setup  # the SUMO plant is loaded only when asked for
+    from platoon.sumo import SumoPlant, sumo_setup  # the SUMO plant is loaded only when asked for
 
     return SumoPlant(with_partial_outputs(sumo_setup(exp, file, out_dir)))
 
@@ -284,7 +283,7 @@ def _metrics(out_dir: Path, exp: Experiment) -> dict:
 
 def _report(out_dir: Path) -> None:
     try:
-        from platoon.report import write_run_report
+        from platoon.analysis.report import write_run_report
     except ImportError:  # pragma: no cover
         return
     write_run_report(out_dir)

@@ -1048,7 +1048,7 @@ def run_sweep(
     out = Path(out_dir) if out_dir is not None else Path("runs") / sweep.name
     out = out.absolute()
     _check_out_dir(out, sweep)
-    from platoon.cli import check_writable
+    from platoon.rundir import check_writable
 
     check_writable(out, "--out" if out_dir is not None else None)
     client = _connect(scheduler) if scheduler else None

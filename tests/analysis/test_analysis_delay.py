@@ -4,8 +4,7 @@ compensation and radar) against the delay-free model and against an empirical es
 import numpy as np
 import pytest
 
-from platoon.config import experiment_from_dict, to_dict
-from platoon.frequency import (
+from platoon.analysis.frequency import (
     analytic_gamma_for_config,
     closed_loop_response,
     empirical_gamma,
@@ -14,6 +13,7 @@ from platoon.frequency import (
     protocol_matrices,
     trusted,
 )
+from platoon.config import experiment_from_dict, to_dict
 from platoon.runner import simulate
 
 OMEGA = np.logspace(-2, 1, 50)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from platoon.analysis import load_run
-from platoon.frequency import analytic_gamma, empirical_gamma, trusted
+from platoon.analysis.frequency import analytic_gamma, empirical_gamma, trusted
 
 N = 6
 TOL = 0.05

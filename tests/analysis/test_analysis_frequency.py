@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from platoon.analysis.frequency import analytic_gamma, laplacian, sup_gamma
 from platoon.errors import InputError
-from platoon.frequency import analytic_gamma, laplacian, sup_gamma
 
 OMEGA = np.logspace(-3, 1.5, 600)
 
@@ -120,7 +120,7 @@ def test_custom_edges_and_bad_names():
 
 
 def test_analytic_gamma_for_config():
-    from platoon.frequency import analytic_gamma_for_config
+    from platoon.analysis.frequency import analytic_gamma_for_config
 
     cfg = {
         "platoon": {"size": 5},
@@ -144,7 +144,7 @@ def test_analytic_gamma_for_config():
 def test_empirical_gamma_refuses_bad_input(sim):
     import pandas as pd
 
-    from platoon.frequency import empirical_gamma
+    from platoon.analysis.frequency import empirical_gamma
 
     traj = pd.read_parquet(sim(duration_s=30.0) / "trajectories.parquet")
     with pytest.raises(InputError, match="signal 'gap_m' not supported"):
@@ -159,7 +159,7 @@ def test_empirical_gamma_refuses_bad_input(sim):
 def test_protocol_matrices_are_the_controllers_linearisation(protocol, topology):
     """The analytic |Gamma| rests on u = -A v - B x; derive A, B from the controller code."""
     import controllers as ctl
-    from platoon.frequency import protocol_matrices
+    from platoon.analysis.frequency import protocol_matrices
 
     n = 5
     graph = {"predecessor": ctl.predecessor_following(n),
@@ -190,7 +190,7 @@ def test_large_platoon_solved_sparse_matches_closed_form():
 @pytest.mark.parametrize("topology", ["predecessor", "bidirectional", "lookahead"])
 def test_sparse_and_dense_solves_agree(monkeypatch, protocol, topology):
     # the position transfers X_i / X_0 (the ratios Gamma_i of tiny E_i amplify rounding)
-    import platoon.frequency as fr
+    import platoon.analysis.frequency as fr
 
     lap = laplacian(topology, 9)
     a, b = fr.protocol_matrices(protocol, 0.7 * lap, 1.3 * lap)
@@ -207,7 +207,7 @@ def test_composition_order_is_l2_after_l1(protocol, top1, top2):
     """B = L2 L1, not L1 L2: only L1 and L2 on different graphs (which do not commute)
     tell the two apart; A, B and then |Gamma| are derived from the controller code."""
     import controllers as ctl
-    from platoon.frequency import protocol_matrices
+    from platoon.analysis.frequency import protocol_matrices
 
     n = 6
     graphs = {"predecessor": ctl.predecessor_following(n),

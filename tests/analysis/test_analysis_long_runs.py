@@ -10,8 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from platoon import report
-from platoon.analysis import load_run, read_steps
+from platoon.analysis import load_run, read_steps, report
 from platoon.config import experiment_from_dict
 from platoon.runner import simulate
 

@@ -12,8 +12,8 @@ import matplotlib.image
 import pandas as pd
 import pytest
 
+from platoon.analysis.report import build_reports, write_comparison_report, write_run_report
 from platoon.errors import InputError
-from platoon.report import build_reports, write_comparison_report, write_run_report
 
 PROTOCOLS = ("compositional", "conventional", "naive")
 
@@ -238,7 +238,7 @@ def test_a_bounded_best_controller_is_not_called_growing():
     """When the best controller's errors rise to a peak within the platoon and level off
     (bounded), the headline says so and does not open with 'No controller keeps spacing
     errors from growing' (which read as a contradiction on the main job)."""
-    from platoon.report import comparison_headline
+    from platoon.analysis.report import comparison_headline
 
     def metrics(cls, h2t):
         return {"status": "ok", "n_vehicles": 8, "safety": {"collisions": 0, "overlap_steps": 0},

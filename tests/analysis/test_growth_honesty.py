@@ -10,8 +10,9 @@ import json
 import numpy as np
 import pytest
 
-from platoon.analysis import analytic_growth, classify_growth, run_metrics, undecided_reason
-from platoon.frequency import analytic_gamma, analytic_withheld
+from platoon.analysis import classify_growth, run_metrics
+from platoon.analysis.frequency import analytic_gamma, analytic_withheld
+from platoon.analysis.growth import analytic_growth, undecided_reason
 
 
 def synthetic(errors: np.ndarray, t: np.ndarray):

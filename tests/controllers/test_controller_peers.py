@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import controllers.peers as peers
-from platoon.frequency import peer_gamma
+from platoon.analysis.frequency import peer_gamma
 
 OMEGA = np.logspace(-2, 1.5, 60)
 

@@ -9,6 +9,7 @@ import pytest
 from hostile_helpers import TINY, assert_refused, half_written, run_cli, snapshot, write
 
 import platoon.cli
+import platoon.rundir
 
 
 @pytest.fixture
@@ -25,7 +26,7 @@ def readonly(tmp_path, monkeypatch):
                 return False
             return real(path, mode, *a, **k)
 
-        monkeypatch.setattr(platoon.cli.os, "access", access)
+        monkeypatch.setattr(platoon.rundir.os, "access", access)
     else:  # pragma: no cover - CI as a normal user
         d.chmod(0o555)
     yield d

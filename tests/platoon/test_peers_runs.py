@@ -4,9 +4,9 @@ not, and the empirical |Gamma| against the closed form."""
 import numpy as np
 import pytest
 
+from platoon.analysis.frequency import empirical_gamma, peer_gamma, trusted
 from platoon.cli import main
 from platoon.config import experiment_from_dict
-from platoon.frequency import empirical_gamma, peer_gamma, trusted
 from platoon.runner import simulate
 
 

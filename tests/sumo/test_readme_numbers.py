@@ -12,8 +12,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from platoon.analysis.frequency import analytic_gamma
 from platoon.config import load_experiment, to_dict
-from platoon.frequency import analytic_gamma
 from platoon.runner import simulate
 
 ROOT = Path(__file__).resolve().parents[2]

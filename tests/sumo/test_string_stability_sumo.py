@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from platoon.analysis import classify_growth, run_metrics
+from platoon.analysis.frequency import analytic_gamma
 from platoon.config import experiment_from_dict, to_dict
-from platoon.frequency import analytic_gamma
 from platoon.runner import simulate
 
 OMEGA = 0.8556  # rad/s: where the conventional law's |Gamma| peaks (1.468)

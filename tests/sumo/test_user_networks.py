@@ -286,8 +286,7 @@ def test_traffic_leader_vtype_reaches_sumo(tmp_path, capsys):
     default Krauss, sigma 0.5); vtype applies to every member."""
     import libsumo
 
-    from platoon.sumo import SumoPlant
-    from platoon.sumo_setup import sumo_setup
+    from platoon.sumo import SumoPlant, sumo_setup
 
     d = exp_dict({"sumocfg": str(game("A10KW")), "route": "veh_mw1", "depart_pos_m": 60.0,
                   "vtype": {"tau": 1.2},
@@ -351,7 +350,7 @@ def test_check_refuses_what_a_run_refuses_in_the_law_too(tmp_path, capsys):
 
 
 def test_the_headline_says_what_ended_the_run_first(grid, tmp_path):
-    from platoon.report import write_run_report
+    from platoon.analysis.report import write_run_report
 
     d = exp_dict({"sumocfg": str(grid), "edges": ["A0A1", "A1A2"], "depart_pos_m": 100.0},
                  duration_s=60.0)  # 10 m/s, 283 m to the end of A1A2 (straight: green)
@@ -385,7 +384,7 @@ def test_a_departure_speed_above_the_limit_is_bad_input(grid, tmp_path, capsys):
 
 def test_setup_refuses_two_ways_to_name_a_route():
     with pytest.raises(InputError, match="give one of sumo.route, sumo.edges and sumo.from_edge"):
-        from platoon.sumo_setup import sumo_setup
+        from platoon.sumo import sumo_setup
 
         sumo_setup(experiment_from_dict(exp_dict({"scenario": "highway", "route": "platoon",
                                                   "from_edge": "h0", "to_edge": "h2"})))

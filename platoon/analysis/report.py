@@ -14,8 +14,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +25,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from platoon import rundir as rd
 from platoon.analysis import (
     Run,
     load_run,
@@ -37,14 +36,14 @@ from platoon.analysis import (
     run_outcome,
     summary_row,
 )
-from platoon.errors import InputError
-from platoon.frequency import (
+from platoon.analysis.frequency import (
     analytic_gamma_for_config,
     analytic_withheld,
     empirical_gamma,
     sup_gamma_for_config,
     trusted,
 )
+from platoon.errors import InputError
 
 REPORT = "report.html"
 METRICS_CSV = "metrics.csv"
@@ -66,20 +65,6 @@ th{background:#eee} td.l{text-align:left}
 .headline{font-size:1.15em;background:#f4f4ff;padding:0.7em;border-left:4px solid #557}
 img{max-width:100%;margin:0.5em 0}
 """
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    from platoon.rundir import file_mode
-
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _subplots(rows: int, height: float, **kw: Any) -> tuple[Figure, Any]:
@@ -393,7 +378,7 @@ def write_run_report(run_dir: str | Path) -> Path:
     metrics = view.metrics
     ss = metrics["string_stability"]
     table = per_vehicle_table(metrics)
-    _atomic_write(run.path / METRICS_CSV, table.to_csv(index=False).encode())
+    rd.atomic_write_bytes(run.path / METRICS_CSV, table.to_csv(index=False).encode())
     summary = pd.DataFrame([_summary(run.label, run, metrics)])
     body = [
         f"<p class='headline'>{html.escape(_run_headline(_run_label(run, metrics), metrics))}</p>",
@@ -418,7 +403,7 @@ def write_run_report(run_dir: str | Path) -> Path:
         _table(table, "per-vehicle"),
     ]
     path = run.path / REPORT
-    _atomic_write(path, _page(f"platoon run: {run.label}", body).encode())
+    rd.atomic_write_bytes(path, _page(f"platoon run: {run.label}", body).encode())
     return path
 
 
@@ -675,8 +660,8 @@ def write_comparison_report(
     per_vehicle = pd.concat(
         [per_vehicle_table(m).assign(run=lab) for lab, m in items], ignore_index=True
     )
-    _atomic_write(out / METRICS_CSV, summary.to_csv(index=False).encode())
-    _atomic_write(out / PER_VEHICLE_CSV, per_vehicle.to_csv(index=False).encode())
+    rd.atomic_write_bytes(out / METRICS_CSV, summary.to_csv(index=False).encode())
+    rd.atomic_write_bytes(out / PER_VEHICLE_CSV, per_vehicle.to_csv(index=False).encode())
 
     peaks_uri = _figure(_plot_peaks, items, size=(7.5, 4.2))[0]
     k = len(runs)
@@ -726,7 +711,7 @@ def write_comparison_report(
         ),
     ]
     path = out / REPORT
-    _atomic_write(path, _page(title, body).encode())
+    rd.atomic_write_bytes(path, _page(title, body).encode())
     return path
 
 

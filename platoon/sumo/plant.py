@@ -85,29 +85,45 @@ as a unit: :meth:`SumoPlant._change_lanes`). Episodic kinds are reported when th
 not every step. After control ended ``advance`` keeps returning ``None``.
 """
 
+
 from __future__ import annotations
 
 import bisect
 import math
-import os
 import shutil
-import sys
 import tempfile
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from platoon.errors import InputError, SimulationError
+from platoon.errors import InputError, MalformedFile, SimulationError
 from platoon.plant import DiscreteLag, Event, Plant, Policy, Snapshot
-from platoon.road import Road
+from platoon.sumo.launch import (
+    Console,
+    start_libsumo,
+    sumo_command,
+    sumo_load_messages,
+    sumo_messages,
+    write_additional,
+)
+from platoon.sumo.network import Road, read_road
+from platoon.sumo.setup import (
+    COLLISION_ACTIONS,
+    DEFAULT_SPEED_MODE,
+    INSERTION_TIMEOUT_S,
+    LANE_CHANGE_HOLD_S,
+    LANE_CHANGE_RESERVE_M,
+    LEADER_MODES,
+    SPEED_OVERRIDE_TOL_MPS,
+    SUMO_INVALID,
+    SumoSetup,
+)
 
 if TYPE_CHECKING:
-    from platoon.scenarios import Scenario
+    pass
 
 __all__ = [
     "COLLISION_ACTIONS",
@@ -117,52 +133,7 @@ __all__ = [
     "sumo_version",
 ]
 
-#: ``--collision.action`` values SUMO accepts.
-COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
-#: ``commanded``: the policy drives the leader; ``traffic``: SUMO's car following drives it.
-LEADER_MODES = ("commanded", "traffic")
-#: Speed mode is a bit set of 7 bits (safe speed, max accel, max decel, right of way, red
-#: light, disregard right of way inside intersections, bit6 = 64: disregard the speed limit):
-#: 0..127. Measured: 31 → capped at lane limit x speedFactor, 95 → not; libsumo silently
-#: masks larger values (128 → 0, 255 → 127, 1000 → 104), so they are refused here.
-SPEED_MODE_MAX = 127
-#: Controllers SUMO's own C++ runs for the followers: its ACC and CACC car-following models,
-#: and the CC model (Plexe's cruise controllers) with its ACC, PATH CACC and Ploeg CACC.
-NATIVE_CONTROLLERS = ("sumo-acc", "sumo-cacc", "cc-acc", "cc-path-cacc", "cc-ploeg-cacc",
-                      "cc-consensus")
-#: The CC model's ``ccac`` codes (``Plexe::ACTIVE_CONTROLLER``).
-CC_CONTROLLER_CODES = {"cc-acc": 1, "cc-path-cacc": 2, "cc-ploeg-cacc": 4, "cc-consensus": 5}
-#: The CC model's consensus controller holds the data of at most this many cars.
-CC_MAX_CARS = 8
-#: SUMO's default speed mode (all checks on), used for members left to SUMO.
-DEFAULT_SPEED_MODE = 31
-#: Lane-change mode is a bit set of 12 bits (strategic, cooperative, speed gain, keep right,
-#: respect others, sublane; two bits each): 0..4095.
-LANE_CHANGE_MODE_MAX = 4095
-#: SUMO's INVALID_DOUBLE_VALUE, returned by getters for a vehicle not on the road.
-SUMO_INVALID = -1073741824.0
-#: Simulated time allowed for all members to be inserted.
-INSERTION_TIMEOUT_S = 10.0
-#: |v_SUMO - v_commanded| above which a speed override is reported [m/s].
-SPEED_OVERRIDE_TOL_MPS = 1e-6
-#: A route's lane change starts at the latest when the leader is this close to the end of
-#: the edge where it must be made [m] (half the edge on shorter edges).
-LANE_CHANGE_RESERVE_M = 30.0
-#: Duration of a ``changeLane`` request [s] (renewed until SUMO reports the new lane).
-LANE_CHANGE_HOLD_S = 1.0
-#: Default SUMO emergency deceleration; a vType's emergencyDecel is at least its decel.
-DEFAULT_EMERGENCY_DECEL_MPS2 = 9.0
-#: extra_args that would break the plant's invariants.
-_FORBIDDEN_ARGS = {
-    "--random": "seeds from the clock (one-second resolution): runs are not reproducible; "
-                "use the seed field",
-    "--step-length": "set by the step_s field",
-    "--seed": "set by the seed field",
-    "-c": "the configuration is the sumocfg field",
-    "--configuration-file": "the configuration is the sumocfg field",
-    "--error-log": "used by the plant to capture SUMO's messages",
-    "--step-method.ballistic": "the plant relies on the ballistic update",
-}
+
 
 _version: tuple[int, str] | None = None
 _active: SumoPlant | None = None
@@ -172,396 +143,6 @@ def sumo_version() -> tuple[int, str] | None:
     """What the last ``libsumo.start`` returned (API level, ``"SUMO 1.28.0"``), or ``None``."""
     return _version
 
-
-def _as_array(name: str, value: object, n: int | None, *, positive: bool = False,
-              nonneg: bool = False) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InputError(f"{value!r} is not an array of numbers", field=name) from None
-    if n is not None and arr.shape != (n,):
-        raise InputError(f"has {arr.size} entries, expected {n} (one per member)", field=name)
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{arr.tolist()!r} has non-finite entries", field=name)
-    if positive and np.any(arr <= 0):
-        raise InputError(f"{arr.tolist()!r}: every entry must be > 0", field=name)
-    if nonneg and np.any(arr < 0):
-        raise InputError(f"{arr.tolist()!r}: every entry must be >= 0", field=name)
-    arr.setflags(write=False)
-    return arr
-
-
-#: vType attributes the platoon's own fields set (not overridable through vtype_attrs).
-_OWN_VTYPE_ATTRS = ("id", "length", "minGap", "accel", "decel")
-
-
-def _vtype_attrs(name: str, attrs: object) -> dict[str, str] | None:
-    """Validated SUMO vType attributes: identifier names, values as strings."""
-    if attrs is None:
-        return None
-    if not isinstance(attrs, dict):
-        raise InputError(f"{attrs!r} is not a table of vType attributes", field=name)
-    out = {}
-    for k, v in attrs.items():
-        if not isinstance(k, str) or not k.replace("_", "a").isalnum() or not k[0].isalpha():
-            raise InputError(f"{k!r} is not a SUMO vType attribute name", field=name)
-        if k in _OWN_VTYPE_ATTRS:
-            raise InputError(f"{k!r} is set by the platoon's own fields (platoon.length_m, "
-                             "min_gap_m, accel_max_mps2, decel_max_mps2)", field=f"{name}.{k}")
-        if isinstance(v, bool) or not isinstance(v, (str, int, float)):
-            raise InputError(f"{v!r} is not a string or a number", field=f"{name}.{k}")
-        out[k] = v if isinstance(v, str) else repr(v)
-    return out
-
-
-def _sumo_load_messages(sumocfg: Path, timeout_s: float = 30.0) -> str:
-    """What the ``sumo`` binary of the eclipse-sumo wheel prints when loading ``sumocfg``."""
-    import subprocess
-
-    from platoon.scenarios import _sumo_tool
-
-    exe, env = _sumo_tool("sumo")
-    try:
-        out = subprocess.run([str(exe), "-c", str(sumocfg), "--end", "0", "--no-step-log"],
-                             capture_output=True, text=True, env=env, timeout=timeout_s)
-    except (OSError, subprocess.TimeoutExpired):
-        return ""
-    text = (out.stderr or "").strip()
-    if out.returncode < 0:
-        text += f"\n(SUMO crashed loading it: signal {-out.returncode})"
-    return text.strip()
-
-
-@dataclass(frozen=True, eq=False)
-class SumoSetup:
-    """Everything the SUMO plant needs; filled by the configuration layer.
-
-    Arrays are stored as read-only float copies. ``eq=False``: setups compare (and hash) by
-    identity, since element-wise array comparison has no single truth value.
-
-    Attributes
-    ----------
-    sumocfg : Path
-        The scenario's SUMO configuration (network, background routes).
-    route_id, route_edges, from_edge
-        Exactly one: a route id wherever the configuration's route files define it (a
-        ``<route>``, or the route of a ``<vehicle>``, ``<flow>`` or ``<trip>`` of that id), the
-        edge ids, or ``from_edge`` with ``to_edge`` (and ``via_edges``) routed by sumolib.
-    lane : int or None
-        Lane index on the route's first edge; ``None``: chosen from the connections (the
-        rightmost lane from which the route is driven without a lane change). The lanes along
-        the route follow the connections (:func:`platoon.road.choose_lanes`).
-    lengths_m, min_gap_m, accel_max_mps2, decel_max_mps2
-        Per-member vehicle length, common minGap, and acceleration limits (positive).
-    initial_positions_m : ndarray (N,)
-        Front bumpers along the route, leader first and largest, strictly decreasing with
-        no overlap (``x_{i-1} - x_i >= length_{i-1}``), all >= 0.
-    initial_speeds_mps : ndarray (N,)
-    step_s : float
-        SUMO step length; also the control period.
-    seed : int
-        ``--seed``.
-    speed_mode, lane_change_mode : int
-        Set on every member (speed mode 0: commands are applied exactly; 31 = SUMO's safe
-        default, which clips unsafe commands).
-    collision_action : {"none", "warn", "teleport", "remove"}
-    collision_mingap_factor : float
-        0: a collision is real overlap; 1: gaps below minGap count.
-    check_junctions : bool
-    time_to_teleport_s : float
-        -1 disables teleporting of stuck vehicles.
-    stop_on_collision : bool
-        End control (status ``"collision"``) at the first collision involving a member.
-    lag_s : float or ndarray (N,)
-        First-order actuator lag ``tau a' = u - a`` per member (the leader's first), as
-        :class:`platoon.plant.DiscreteLag` realises it (shared with the ideal ``zoh`` plant):
-        ``a_k = e^{-dt/tau} a_{k-1} + (1 - e^{-dt/tau}) u_k``, held over step k; 0 = no lag.
-    leader_mode : {"commanded", "traffic"}
-        ``traffic``: the leader is left to SUMO's car following (speed mode 31 and never
-        commanded, whatever the policy returns for it).
-    vehicle_ids : tuple of str, optional
-        Default ``platoon.0`` ... ``platoon.N-1``.
-    warmup_s : float
-        SUMO time simulated before the platoon departs (background traffic fills the road).
-    fcd_output, emission_output : Path, optional
-        SUMO XML outputs.
-    log_emissions : bool
-        Add ``fuel_mg_per_s`` and ``co2_mg_per_s`` (SUMO's HBEFA model) to ``Snapshot.extra``.
-    extra_args : tuple of str
-        Further SUMO options (``--random`` and options the plant sets itself are refused).
-    scenario_file : Path, optional
-        Named in error messages about the route, lane and positions (e.g. the scenario.toml).
-    to_edge : str, optional
-    via_edges : tuple of str
-    lane_overrides : dict of str to int, optional
-        Pins the lane on the edges named (the rest is chosen around them).
-    background_traffic : bool
-        False: the configuration's route files are not loaded (the platoon drives alone).
-    vtype_attrs, leader_vtype_attrs : dict of str to str
-        Further SUMO vType attributes of every member (e.g. ``carFollowModel``, ``sigma``,
-        ``tau``, ``vClass``) and, over those, of the leader (they matter where SUMO drives: the
-        ``traffic`` leader, a released member). ``length``, ``minGap``, ``accel`` and ``decel``
-        come from the platoon's own fields.
-    log_file : Path, optional
-        SUMO's own output (stdout, stderr, warnings) for the plant's lifetime goes here
-        (written as a hidden temporary file and renamed into place at :meth:`SumoPlant.close`)
-        instead of the terminal.
-    native : str, optional
-        One of :data:`NATIVE_CONTROLLERS`: SUMO's own C++ drives the followers (the plant
-        only feeds them their neighbours' data, observes and logs); the policy's commands for
-        them are ignored.
-    native_vtype : tuple of (attribute, value)
-        Car-following attributes of the followers' vTypes (``carFollowModel`` included).
-    native_settings : tuple of (key, value)
-        CC-model parameters set on every follower at insertion
-        (``vehicle.setParameter(id, "carFollowModel.<key>", value)``).
-    """
-
-    sumocfg: Path
-    route_id: str | None
-    route_edges: tuple[str, ...] | None
-    lane: int | None
-    lengths_m: np.ndarray
-    min_gap_m: float
-    accel_max_mps2: np.ndarray
-    decel_max_mps2: np.ndarray
-    initial_positions_m: np.ndarray
-    initial_speeds_mps: np.ndarray
-    step_s: float
-    seed: int
-    speed_mode: int = 0
-    lane_change_mode: int = 0
-    collision_action: str = "warn"
-    collision_mingap_factor: float = 0.0
-    check_junctions: bool = True
-    time_to_teleport_s: float = -1
-    stop_on_collision: bool = True
-    lag_s: float | np.ndarray = 0.0
-    leader_mode: str = "commanded"
-    vehicle_ids: tuple[str, ...] | None = None
-    warmup_s: float = 0.0
-    fcd_output: Path | None = None
-    emission_output: Path | None = None
-    log_emissions: bool = False
-    extra_args: tuple[str, ...] = ()
-    scenario_file: Path | None = None
-    from_edge: str | None = None
-    to_edge: str | None = None
-    via_edges: tuple[str, ...] = ()
-    lane_overrides: dict[str, int] | None = None
-    background_traffic: bool = True
-    vtype_attrs: dict[str, str] | None = None
-    leader_vtype_attrs: dict[str, str] | None = None
-    log_file: Path | None = None
-    lag_model: str = "exact"
-    native: str | None = None
-    native_vtype: tuple[tuple[str, str], ...] = ()
-    native_settings: tuple[tuple[str, str], ...] = ()
-
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        s(self, "sumocfg", Path(self.sumocfg))
-        given = [self.route_id is not None, self.route_edges is not None,
-                 self.from_edge is not None]
-        if sum(given) != 1:
-            raise InputError("give exactly one of route_id, route_edges and from_edge/to_edge",
-                             field="route_id")
-        if (self.from_edge is None) != (self.to_edge is None):
-            raise InputError("from_edge and to_edge go together", field="to_edge")
-        for name in ("from_edge", "to_edge"):
-            v = getattr(self, name)
-            if v is not None and (not isinstance(v, str) or not v):
-                raise InputError(f"{v!r} is not an edge id", field=name)
-        via = tuple(self.via_edges)
-        if not all(isinstance(e, str) and e for e in via):
-            raise InputError(f"{list(via)!r} is not a list of edge ids", field="via_edges")
-        s(self, "via_edges", via)
-        if self.lane_overrides is not None:
-            lanes = dict(self.lane_overrides)
-            for e, k in lanes.items():
-                if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
-                    raise InputError(f"{k!r} is not a lane index (an integer >= 0)",
-                                     field=f"lanes.{e}")
-            s(self, "lane_overrides", {str(e): int(k) for e, k in lanes.items()})
-        for name in ("vtype_attrs", "leader_vtype_attrs"):
-            s(self, name, _vtype_attrs(name, getattr(self, name)))
-        if self.route_id is not None and (not isinstance(self.route_id, str) or not self.route_id):
-            raise InputError(f"{self.route_id!r} is not a route id", field="route_id")
-        if self.route_edges is not None:
-            edges = tuple(self.route_edges)
-            if not edges or not all(isinstance(e, str) and e for e in edges):
-                raise InputError(f"{self.route_edges!r} is not a non-empty list of edge ids",
-                                 field="route_edges")
-            s(self, "route_edges", edges)
-        for name, hi in (("lane", None), ("seed", None), ("speed_mode", SPEED_MODE_MAX),
-                         ("lane_change_mode", LANE_CHANGE_MODE_MAX)):
-            value = getattr(self, name)
-            if name == "lane" and value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0 \
-                    or (hi is not None and value > hi):
-                allowed = "an integer >= 0" if hi is None else f"an integer bit set 0..{hi}"
-                raise InputError(f"{value!r} is not allowed ({allowed})", field=name)
-            s(self, name, int(value))
-        lengths = _as_array("lengths_m", self.lengths_m, None, positive=True)
-        n = lengths.size
-        if n == 0:
-            raise InputError("the platoon needs at least one member", field="lengths_m")
-        s(self, "lengths_m", lengths)
-        s(self, "accel_max_mps2", _as_array("accel_max_mps2", self.accel_max_mps2, n,
-                                            positive=True))
-        s(self, "decel_max_mps2", _as_array("decel_max_mps2", self.decel_max_mps2, n,
-                                            positive=True))
-        s(self, "initial_positions_m", _as_array("initial_positions_m",
-                                                 self.initial_positions_m, n))
-        s(self, "initial_speeds_mps", _as_array("initial_speeds_mps", self.initial_speeds_mps,
-                                                n, nonneg=True))
-        lag = self.lag_s
-        if isinstance(lag, bool):
-            raise InputError(f"{lag!r} is not allowed (seconds >= 0)", field="lag_s")
-        s(self, "lag_s", _as_array("lag_s", np.broadcast_to(np.asarray(lag, float), (n,))
-                                   if np.ndim(lag) == 0 else lag, n, nonneg=True))
-        for name, lo, strict in (("min_gap_m", 0.0, False), ("step_s", 0.0, True),
-                                 ("collision_mingap_factor", 0.0, False),
-                                 ("warmup_s", 0.0, False)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                    or not math.isfinite(value) or value < lo or (strict and value == lo):
-                rel = ">" if strict else ">="
-                raise InputError(f"{value!r} is not allowed (a finite number {rel} {lo})",
-                                 field=name)
-            s(self, name, float(value))
-        tt = self.time_to_teleport_s
-        if isinstance(tt, bool) or not isinstance(tt, (int, float)) or not math.isfinite(tt) \
-                or (tt < 0 and tt != -1):
-            raise InputError(f"{tt!r} is not allowed (seconds >= 0, or -1 to disable)",
-                             field="time_to_teleport_s")
-        if self.collision_action not in COLLISION_ACTIONS:
-            raise InputError(f"{self.collision_action!r} is not allowed (one of "
-                             f"{', '.join(COLLISION_ACTIONS)})", field="collision_action")
-        if self.leader_mode not in LEADER_MODES:
-            raise InputError(f"{self.leader_mode!r} is not allowed (one of "
-                             f"{', '.join(LEADER_MODES)})", field="leader_mode")
-        ids = self.vehicle_ids
-        if ids is None:
-            ids = tuple(f"platoon.{i}" for i in range(n))
-        ids = tuple(ids)
-        if len(ids) != n or not all(isinstance(v, str) and v for v in ids):
-            raise InputError(f"{list(ids)!r}: need {n} non-empty ids", field="vehicle_ids")
-        dup = sorted({v for v in ids if ids.count(v) > 1})
-        if dup:
-            raise InputError(f"duplicate vehicle ids {dup!r} (ids must be unique)",
-                             field="vehicle_ids")
-        s(self, "vehicle_ids", ids)
-        x = self.initial_positions_m
-        if np.any(x < 0):
-            raise InputError(
-                f"{x.tolist()!r}: every member must start on the route (position >= 0): the "
-                "platoon is longer than the road before its leader; start the leader further "
-                "along the route", field="initial_positions_m")
-        if n > 1 and np.any(x[:-1] - x[1:] < lengths[:-1]):
-            raise InputError(f"{x.tolist()!r}: must decrease from the leader with x[i-1] - x[i]"
-                             " >= length[i-1] (no overlap)", field="initial_positions_m")
-        args = tuple(str(a) for a in self.extra_args)
-        for a in args:
-            key = a.split("=", 1)[0]
-            if key in _FORBIDDEN_ARGS:
-                raise InputError(f"{a!r} is not allowed: {_FORBIDDEN_ARGS[key]}",
-                                 field="extra_args")
-        s(self, "extra_args", args)
-        for name in ("fcd_output", "emission_output", "scenario_file", "log_file"):
-            if getattr(self, name) is not None:
-                s(self, name, Path(getattr(self, name)))
-        if self.native is not None and self.native not in NATIVE_CONTROLLERS:
-            raise InputError(f"{self.native!r} is not allowed (one of "
-                             f"{', '.join(NATIVE_CONTROLLERS)})", field="native")
-        if self.native == "cc-consensus" and n > CC_MAX_CARS:
-            raise InputError(f"{n} members: SUMO's CC model holds the data of at most "
-                             f"{CC_MAX_CARS} cars for its consensus CACC (use the Python "
-                             "'consensus', which has no limit)", field="platoon.size")
-        s(self, "native_vtype", tuple((str(k), str(v)) for k, v in self.native_vtype))
-        s(self, "native_settings", tuple((str(k), str(v)) for k, v in self.native_settings))
-
-    @property
-    def n(self) -> int:
-        """Number of members."""
-        return int(self.lengths_m.size)
-
-    @property
-    def vclass(self) -> str:
-        """The members' SUMO vehicle class (lanes are chosen among those open to it)."""
-        return (self.vtype_attrs or {}).get("vClass", "passenger")
-
-    @classmethod
-    def for_scenario(cls, scenario: Scenario, n: int, *, spacing_m: float = 10.0,
-                     speed_mps: float = 25.0, length_m: float = 4.0, min_gap_m: float = 2.0,
-                     accel_max_mps2: float = 2.6, decel_max_mps2: float = 4.5,
-                     step_s: float = 0.1, seed: int = 42, **kwargs: object) -> SumoSetup:
-        """A homogeneous platoon on a :class:`platoon.scenarios.Scenario` (tests, examples).
-
-        Members start ``spacing_m`` apart (gap, bumper to bumper) behind the scenario's
-        ``depart_pos_m``, all at ``speed_mps``.
-        """
-        lengths = np.full(n, float(length_m))
-        x = scenario.depart_pos_m - np.arange(n) * (spacing_m + length_m)
-        kwargs.setdefault("warmup_s", scenario.warmup_s)
-        return cls(
-            sumocfg=scenario.sumocfg, route_id=scenario.route,
-            route_edges=scenario.edges, lane=scenario.lane, lengths_m=lengths,
-            min_gap_m=min_gap_m, accel_max_mps2=np.full(n, accel_max_mps2),
-            decel_max_mps2=np.full(n, decel_max_mps2), initial_positions_m=x,
-            initial_speeds_mps=np.full(n, float(speed_mps)), step_s=step_s, seed=seed,
-            scenario_file=scenario.directory / "scenario.toml", **kwargs)
-
-
-# --------------------------------------------------------------------------- network
-
-
-#: The road is read by :mod:`platoon.road` (sumolib); the old name stays for benchmarks.
-_Road = Road
-
-
-def _read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
-    """Resolve the configuration, read the network and find the route and its lanes.
-
-    ``workdir`` holds the resolved configuration (a temporary directory when not given).
-    """
-    from platoon import road as rd
-
-    where = str(setup.scenario_file or setup.sumocfg)
-    own = workdir is None
-    work = Path(tempfile.mkdtemp(prefix="platoon-road-")) if own else Path(workdir)
-    try:
-        options = rd.resolve_config(setup.sumocfg, work)
-    finally:
-        if own:
-            shutil.rmtree(work, ignore_errors=True)
-    nets = rd._file_list(options, "net-file")
-    if len(nets) != 1:
-        raise InputError(f"needs exactly one net-file, found {len(nets)}",
-                         file=str(setup.sumocfg), field="net-file")
-    net = rd.read_net(nets[0])
-    routes = rd._file_list(options, "route-files")
-    vclass = setup.vclass
-    if setup.route_id is not None:
-        edges, source = rd.find_route(net, routes, setup.route_id, vclass, where)
-    elif setup.route_edges is not None:
-        edges, source = list(setup.route_edges), "the edges given"
-    else:
-        edges = rd.route_between(net, setup.from_edge, setup.to_edge, setup.via_edges, vclass,
-                                 where, "from_edge")
-        source = f"routed from {setup.from_edge!r} to {setup.to_edge!r}" + (
-            f" via {', '.join(map(repr, setup.via_edges))}" if setup.via_edges else "")
-    if not edges:
-        raise InputError("the route has no edges", file=where, field="route")
-    for e in edges:
-        if not net.hasEdge(e) or net.getEdge(e).getFunction() == "internal":
-            raise InputError(f"unknown edge {e!r}: not in the network {nets[0]}", file=where,
-                             field="route" if setup.route_id else "edges")
-    lanes, exits = rd.choose_lanes(net, edges, setup.lane, setup.lane_overrides, vclass, where)
-    return rd.build_road(net, edges, lanes, exits, vclass,
-                         additional_files=rd._file_list(options, "additional-files"),
-                         route_files=routes, net_file=nets[0], source=source, options=options)
 
 
 # --------------------------------------------------------------------------- the plant
@@ -577,65 +158,6 @@ class _StepAPI(NamedTuple):
     vehicle_count: Callable[[], int]
     step: Callable[[float], None]
 
-
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
-class _Console:
-    """SUMO's console output (fds 1 and 2, written by its C++ code) into a log file.
-
-    Python's own ``sys.stdout``/``sys.stderr``, where they write to those fds, are pointed
-    at duplicates of the original ones meanwhile, so the tool's lines (progress bars,
-    messages) still reach the terminal. The file is written under a hidden temporary name
-    and renamed into place by :meth:`restore`.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = Path(path)
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        for stream in (sys.stdout, sys.stderr):
-            stream.flush()
-        self.fh = open(self.tmp, "wb")  # noqa: SIM115 - closed in restore()
-        self.saved: dict[int, int] = {}
-        self.streams: dict[str, object] = {}
-        for fd, name in ((1, "stdout"), (2, "stderr")):
-            stream = getattr(sys, name)
-            try:
-                uses_fd = stream.fileno() == fd
-            except (AttributeError, OSError, ValueError):  # pytest capsys, StringIO, ...
-                uses_fd = False
-            self.saved[fd] = os.dup(fd)
-            if uses_fd:
-                self.streams[name] = stream
-                setattr(sys, name, open(os.dup(self.saved[fd]), "w", buffering=1,  # noqa: SIM115
-                                        encoding=getattr(stream, "encoding", None) or "utf-8",
-                                        errors="replace"))
-            os.dup2(self.fh.fileno(), fd)
-
-    def write(self, text: str) -> None:
-        self.fh.write(text.encode(errors="replace"))
-        self.fh.flush()
-
-    def restore(self) -> None:
-        """Give the fds back (idempotent) and rename the log into place."""
-        if self.fh.closed:
-            return
-        try:
-            import ctypes
-
-            ctypes.CDLL(None).fflush(None)  # C stdio buffers of SUMO's messages
-        except (OSError, AttributeError):
-            pass
-        for name, stream in self.streams.items():
-            getattr(sys, name).close()
-            setattr(sys, name, stream)
-        for fd, saved in self.saved.items():
-            os.dup2(saved, fd)
-            os.close(saved)
-        self.fh.close()
-        os.replace(self.tmp, self.path)
 
 
 class SumoPlant(Plant):
@@ -663,7 +185,7 @@ class SumoPlant(Plant):
         self._started = False
         self._closed = False
         self._tmp: Path | None = None
-        self._console: _Console | None = None
+        self._console: Console | None = None
         self._t0 = 0.0
         self.version: tuple[int, str] | None = None
         #: The reading after the step that ended control (e.g. the collision), if available.
@@ -721,126 +243,11 @@ class SumoPlant(Plant):
         return float(libsumo.simulation.getTime()) - self._t0
 
     def _sumo_messages(self) -> str:
-        if self._tmp is None:
-            return ""
-        try:
-            text = (self._tmp / "sumo-errors.log").read_text(errors="replace").strip()
-        except OSError:
-            return ""
-        return text
-
-    def _write_additional(self, road: _Road) -> Path:
-        s = self.setup
-        lines = ["<additional>"]
-        depart = _fmt(self._begin_s + s.warmup_s)
-        for i, vid in enumerate(self.ids):
-            x = float(s.initial_positions_m[i])
-            k = int(np.searchsorted(road.offsets, x, side="right") - 1)
-            pos = x - road.offsets[k]
-            if pos > road.lane_lengths[k]:  # inside a junction: start at the next edge
-                if k + 1 >= len(road.edges):
-                    pos = road.lane_lengths[k]
-                else:
-                    shifted = road.offsets[k + 1] - x
-                    k += 1
-                    pos = 0.0
-                    self._event("insertion", vid, detail=f"initial position {x} m lies inside "
-                                f"a junction; moved {shifted:.3f} m forward to edge "
-                                f"{road.edges[k]!r}")
-            self._base[i] = road.offsets[k] + pos
-            decel = float(s.decel_max_mps2[i])
-            attrs = {"emergencyDecel": _fmt(max(decel, DEFAULT_EMERGENCY_DECEL_MPS2)),
-                     "speedFactor": "1", "speedDev": "0", **(s.vtype_attrs or {})}
-            if i == 0:
-                attrs.update(s.leader_vtype_attrs or {})
-            min_gap = s.min_gap_m
-            if s.native is not None and (i > 0 or s.native == "sumo-cacc"):
-                native = dict(s.native_vtype)
-                if "minGap" in native:
-                    min_gap = float(native.pop("minGap"))
-                if s.native.startswith("cc-"):
-                    # the CC model's laws read SUMO's gap minus minGap: 0 makes it the gap
-                    min_gap = 0.0
-                    native.setdefault("lanesCount", str(1 + max(road.lanes)))
-                    native["tauEngine"] = _fmt(s.lag_s[i])
-                attrs.update(native)
-            more = "".join(f" {k}={quoteattr(v)}" for k, v in attrs.items())
-            lines.append(
-                f'  <vType id={quoteattr(vid + ".type")} length="{_fmt(s.lengths_m[i])}" '
-                f'minGap="{_fmt(min_gap)}" accel="{_fmt(s.accel_max_mps2[i])}" '
-                f'decel="{_fmt(decel)}"{more}/>')
-            lines.append(f'  <route id={quoteattr(vid + ".route")} '
-                         f'edges="{" ".join(road.edges[k:])}"/>')
-            lines.append(
-                f'  <vehicle id={quoteattr(vid)} type={quoteattr(vid + ".type")} '
-                f'route={quoteattr(vid + ".route")} depart="{depart}" '
-                f'departLane="{road.lanes[k]}" departPos="{_fmt(pos)}" '
-                f'departSpeed="{_fmt(s.initial_speeds_mps[i])}" insertionChecks="collision"/>')
-            self._start_edge.append((road.edges[k], road.lanes[k], pos))
-        lines.append("</additional>")
-        path = self._tmp / "platoon.add.xml"
-        path.write_text("\n".join(lines) + "\n")
-        return path
-
-    def _command(self, road: _Road, add: Path) -> list[str]:
-        s = self.setup
-        adds = [str(p) for p in road.additional_files] + [str(add)]
-        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds)]
-        if not s.background_traffic:  # the platoon alone: none of the configuration's routes
-            empty = self._tmp / "no-traffic.rou.xml"
-            empty.write_text("<routes/>\n")
-            cmd += ["--route-files", str(empty)]
-        cmd += [
-               "--step-length", _fmt(s.step_s), "--seed", str(s.seed),
-               "--step-method.ballistic", "true",
-               "--collision.action", s.collision_action,
-               "--collision.mingap-factor", _fmt(s.collision_mingap_factor),
-               "--collision.check-junctions", "true" if s.check_junctions else "false",
-               "--time-to-teleport", _fmt(s.time_to_teleport_s),
-               "--no-step-log", "true", "--duration-log.disable", "true",
-               "--error-log", str(self._tmp / "sumo-errors.log")]
-        if s.fcd_output is not None:
-            cmd += ["--fcd-output", str(s.fcd_output)]
-        if s.emission_output is not None:
-            cmd += ["--emission-output", str(s.emission_output)]
-        return cmd + list(s.extra_args)
+        return sumo_messages(self._tmp)
 
     def _launch(self, cmd: list[str]) -> None:
         global _version, _active
-        import libsumo
-
-        # Errors while loading are printed by SUMO's C++ code on the process's stderr (fd 2)
-        # before --error-log is in effect; libsumo's exception says only "Process Error".
-        # Capture fd 2 during start, and echo it afterwards when start succeeds.
-        captured = self._tmp / "sumo-start.log"
-        sys.stderr.flush()
-        saved = os.dup(2)
-        try:
-            with open(captured, "wb") as fh:
-                os.dup2(fh.fileno(), 2)
-            try:
-                self.version = tuple(libsumo.start(cmd))
-                failure = None
-            except (libsumo.TraCIException, libsumo.FatalTraCIError) as exc:
-                failure = exc
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-        text = captured.read_text(errors="replace").strip()
-        if failure is not None:
-            try:
-                libsumo.close()
-            except Exception:  # noqa: BLE001 - nothing was running
-                pass
-            text = text or self._sumo_messages()
-            raise InputError(f"SUMO refused to start: {failure}"
-                             + (f"\nSUMO said:\n{text}" if text else ""),
-                             file=str(self.setup.sumocfg))
-        if text:
-            if self._console is not None:
-                self._console.write(text + "\n")
-            else:
-                print(text, file=sys.stderr)
+        self.version = start_libsumo(cmd, self._tmp, self._console, self.setup.sumocfg)
         _version = self.version
         _active = self
         self._started = True
@@ -873,21 +280,20 @@ class SumoPlant(Plant):
         # SUMO's own output never reaches the terminal: the run's sumo.log, else a
         # temporary log (deleted at close; errors quote SUMO's messages either way)
         try:
-            self._console = _Console(s.log_file or self._tmp / "sumo.log")
+            self._console = Console(s.log_file or self._tmp / "sumo.log")
         except OSError:  # no fds 1/2 to redirect (a detached process): SUMO prints nowhere
             self._console = None
         self._start_edge: list[tuple[str, int, float]] = []
         try:
             try:
-                road = _read_road(s, self._tmp)
-            except InputError as exc:
-                if "malformed" in str(exc):
-                    # Let SUMO speak (its text names file, line and column in its own terms),
-                    # but in a child process: some malformed networks crash SUMO outright
-                    # (a segmentation fault), which in-process would kill the interpreter.
-                    said = _sumo_load_messages(s.sumocfg)
-                    if said:
-                        raise InputError(f"{exc}\nSUMO said:\n{said}") from None
+                road = read_road(s, self._tmp)
+            except MalformedFile as exc:
+                # Let SUMO speak (its text names file, line and column in its own terms),
+                # but in a child process: some malformed networks crash SUMO outright
+                # (a segmentation fault), which in-process would kill the interpreter.
+                said = sumo_load_messages(s.sumocfg)
+                if said:
+                    raise InputError(f"{exc}\nSUMO said:\n{said}") from None
                 raise
             self.road = road
             # a configuration's <begin> shifts SUMO's clock: the warm-up counts from there
@@ -907,14 +313,18 @@ class SumoPlant(Plant):
                     f"leader position {s.initial_positions_m[0]} m is beyond the end of the "
                     f"route ({road.length_m:.2f} m)", field="depart_pos_m",
                     file=str(s.scenario_file or s.sumocfg))
-            add = self._write_additional(road)
-            self._launch(self._command(road, add))
+            members = write_additional(s, road, self.ids, self._begin_s, self._tmp)
+            self._base[:] = members.base_m
+            self._start_edge = list(members.starts)
+            for vid, detail in members.notes:
+                self._event("insertion", vid, detail=detail)
+            self._launch(sumo_command(s, road, members.path, self._tmp))
             return self._insert(road)
         except BaseException:
             self.close()
             raise
 
-    def _insert(self, road: _Road) -> Snapshot:
+    def _insert(self, road: Road) -> Snapshot:
         import libsumo
 
         s = self.setup

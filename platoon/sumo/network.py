@@ -20,7 +20,9 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,10 +30,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from platoon.errors import InputError
+from platoon.errors import InputError, MalformedFile
 
 if TYPE_CHECKING:
     from sumolib.net import Net
+
+    from platoon.sumo.setup import SumoSetup
 
 __all__ = ["Road", "choose_lanes", "find_route", "read_net", "resolve_config", "route_between"]
 
@@ -142,7 +146,7 @@ def read_net(path: Path) -> Net:
         return sumolib.net.readNet(str(path), withInternal=True)
     except Exception as exc:  # noqa: BLE001 - lxml / sax / sumolib errors alike
         reason = _xml_syntax_error(Path(path)) or f"{type(exc).__name__}: {exc}"
-        raise InputError(f"malformed network: {reason}", file=str(path)) from None
+        raise MalformedFile(f"malformed network: {reason}", file=str(path)) from None
 
 
 def _xml_syntax_error(path: Path) -> str | None:
@@ -243,7 +247,7 @@ def find_route(net: Net, route_files: Sequence[Path], route_id: str,
                     found = (el, rf, inner)
                 inner = None
         except Exception as exc:  # noqa: BLE001 - malformed XML from the parser
-            raise InputError(f"malformed routes file: {exc}", file=str(rf)) from None
+            raise MalformedFile(f"malformed routes file: {exc}", file=str(rf)) from None
         if found is not None and found[0].name == "route":
             break
     if found is not None and found[0].name == "route":
@@ -423,3 +427,44 @@ def build_road(net: Net, edges: Sequence[str], lanes: Sequence[int],
                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
                 path_lanes=path, signals=signals, exit_lanes=exits, lane_changes=changes,
                 **extra)
+
+
+def read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
+    """Resolve the configuration, read the network and find the route and its lanes.
+
+    ``workdir`` holds the resolved configuration (a temporary directory when not given).
+    """
+    where = str(setup.scenario_file or setup.sumocfg)
+    own = workdir is None
+    work = Path(tempfile.mkdtemp(prefix="platoon-road-")) if own else Path(workdir)
+    try:
+        options = resolve_config(setup.sumocfg, work)
+    finally:
+        if own:
+            shutil.rmtree(work, ignore_errors=True)
+    nets = _file_list(options, "net-file")
+    if len(nets) != 1:
+        raise InputError(f"needs exactly one net-file, found {len(nets)}",
+                         file=str(setup.sumocfg), field="net-file")
+    net = read_net(nets[0])
+    routes = _file_list(options, "route-files")
+    vclass = setup.vclass
+    if setup.route_id is not None:
+        edges, source = find_route(net, routes, setup.route_id, vclass, where)
+    elif setup.route_edges is not None:
+        edges, source = list(setup.route_edges), "the edges given"
+    else:
+        edges = route_between(net, setup.from_edge, setup.to_edge, setup.via_edges, vclass,
+                                 where, "from_edge")
+        source = f"routed from {setup.from_edge!r} to {setup.to_edge!r}" + (
+            f" via {', '.join(map(repr, setup.via_edges))}" if setup.via_edges else "")
+    if not edges:
+        raise InputError("the route has no edges", file=where, field="route")
+    for e in edges:
+        if not net.hasEdge(e) or net.getEdge(e).getFunction() == "internal":
+            raise InputError(f"unknown edge {e!r}: not in the network {nets[0]}", file=where,
+                             field="route" if setup.route_id else "edges")
+    lanes, exits = choose_lanes(net, edges, setup.lane, setup.lane_overrides, vclass, where)
+    return build_road(net, edges, lanes, exits, vclass,
+                         additional_files=_file_list(options, "additional-files"),
+                         route_files=routes, net_file=nets[0], source=source, options=options)
