@@ -13,6 +13,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -38,6 +39,9 @@ from platoon.ideal import IdealPlant
 from platoon.leader import LeaderProfile, leader_profile
 from platoon.plant import Plant
 
+if TYPE_CHECKING:
+    from platoon.analysis.metrics import Metrics
+
 
 @dataclass(frozen=True)
 class RunResult:
@@ -45,7 +49,8 @@ class RunResult:
 
     path: Path
     status: str
-    metrics: dict
+    #: the run record, as written to ``metrics.json`` (typed sections; also a mapping)
+    metrics: Metrics
 
     @property
     def trajectories(self) -> pd.DataFrame:
@@ -238,20 +243,19 @@ def simulate(
             rd.write_events(out_dir / rd.EVENTS, plant.events)
     rd.publish_partials(out_dir)  # SUMO's own outputs, complete now that SUMO has closed
     wall = time.perf_counter() - started
-    metrics = _metrics(out_dir, exp)
-    metrics.update(
+    metrics = _metrics(out_dir, exp).with_run(
         status=status,
         wall_time_s=wall,
         platoon_version=__version__,
-        sumo_version=getattr(plant, "version", None) or None,
+        sumo_version=list(getattr(plant, "version", None) or []) or None,
         diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
         comms=link.stats() if link is not None else None,
     )
-    metrics = {k: v for k, v in metrics.items() if v is not None}
     from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
 
-    metrics["outcome"] = run_outcome(metrics, to_dict(exp), pd.read_csv(out_dir / rd.EVENTS))
-    rd.write_json(out_dir / rd.METRICS, metrics)
+    metrics = metrics.with_run(
+        outcome=run_outcome(metrics, to_dict(exp), pd.read_csv(out_dir / rd.EVENTS)))
+    rd.write_json(out_dir / rd.METRICS, metrics.to_dict())
     if exp.output.report:
         _report(out_dir)
     return RunResult(out_dir, status, metrics)
@@ -272,7 +276,7 @@ def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
     return found
 
 
-def _metrics(out_dir: Path, exp: Experiment) -> dict:
+def _metrics(out_dir: Path, exp: Experiment) -> Metrics:
     """Metrics streamed from the written Parquet one row group at a time: memory stays
     bounded whatever the run's length."""
     from platoon.analysis import run_metrics_from_parquet

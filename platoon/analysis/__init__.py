@@ -14,7 +14,11 @@ Everything here reads only the files of a run directory (``config.toml``,
 from platoon.analysis.growth import classify_growth, growth_label
 from platoon.analysis.load import Run, load_run, read_steps
 from platoon.analysis.metrics import (
+    SCHEMA_VERSION,
+    Metrics,
+    load_metrics,
     per_vehicle_table,
+    reduce_run,
     run_metrics,
     run_metrics_from_parquet,
     summary_row,
@@ -22,12 +26,16 @@ from platoon.analysis.metrics import (
 from platoon.analysis.outcome import run_outcome
 
 __all__ = [
+    "SCHEMA_VERSION",
+    "Metrics",
     "Run",
     "classify_growth",
     "growth_label",
+    "load_metrics",
     "load_run",
     "per_vehicle_table",
     "read_steps",
+    "reduce_run",
     "run_metrics",
     "run_metrics_from_parquet",
     "run_outcome",

@@ -22,7 +22,11 @@ every pairwise ratio against :math:`1 + \text{tol}` (default ``tol = 1e-3``, rel
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import asdict, dataclass, fields
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +43,7 @@ from platoon.analysis.growth import (
     growth_label,
     undecided_reason,
 )
-from platoon.analysis.load import REQUIRED_COLUMNS, _get, _unreadable
+from platoon.analysis.load import REQUIRED_COLUMNS, Run, _get, _unreadable, load_run
 from platoon.errors import InputError
 
 #: Share of the (kept) record at its end in which a follower's error still growing marks the
@@ -50,32 +54,255 @@ END_WINDOW_FRACTION = 0.5
 GROWING_AT_END_REL = 0.05
 
 
+
+#: Version of the ``metrics.json`` layout (:meth:`Metrics.to_dict`). 1: written by 0.1 with
+#: the report recomputing it; 2: the typed record, read by reports, sweeps and the CLI.
+SCHEMA_VERSION = 2
+
+STRICT_DEFINITION = (
+    "strict Lp string stability (Ploeg et al. 2014): ||e_i||_p <= ||e_{i-1}||_p "
+    "for i=2..N-1, p in {2, inf}; judged as ratio <= 1 + tolerance_rel"
+)
+
+
+class StaleMetrics(InputError):
+    """A ``metrics.json`` of another schema version (recompute it from the run's files)."""
+
+
+@dataclass(frozen=True)
+class FollowerNorms:
+    r"""Spacing-error norms of follower ``vehicle`` and its ratios to the one ahead.
+
+    :math:`\|e_i\|_\infty = \max_t |e_i|`, :math:`\|e_i\|_2 = (\int e_i^2 dt)^{1/2}`
+    (trapezoid rule), RMS :math:`= \|e_i\|_2 / \sqrt{T}`, ``ratio_* =``
+    :math:`\|e_i\| / \|e_{i-1}\|` (None for the first follower and where both are below the
+    error floor).
+    """
+
+    vehicle: int
+    peak_abs_error_m: float | None
+    l2_error_m_sqrt_s: float | None
+    rms_error_m: float | None
+    ratio_l2: float | None
+    ratio_linf: float | None
+
+
+@dataclass(frozen=True)
+class StringStability:
+    """Strict L2 / Linf verdicts (Ploeg et al. 2014) and the growth class of the peaks."""
+
+    tolerance_rel: float
+    error_floor_m: float
+    discard_s: float
+    window: dict[str, Any]
+    per_vehicle: tuple[FollowerNorms, ...]
+    head_to_tail_ratio_l2: float | None
+    head_to_tail_ratio_linf: float | None
+    max_pairwise_ratio_l2: float | None
+    max_pairwise_ratio_linf: float | None
+    strict_l2: bool | None
+    strict_linf: bool | None
+    max_peak_abs_error_m: float | None
+    #: the verdict with its basis: ``class``, ``label``, ``empirical``, ``analytic``, ``rule``...
+    growth: dict[str, Any]
+    definition: str = STRICT_DEFINITION
+
+    @property
+    def peaks(self) -> np.ndarray:
+        r""":math:`\|e_i\|_\infty` of followers 1..N-1 (NaN where unmeasured)."""
+        return np.array([np.nan if r.peak_abs_error_m is None else r.peak_abs_error_m
+                         for r in self.per_vehicle], dtype=float)
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Minimum gap and time to collision over followers and samples, overlaps and events."""
+
+    min_gap_m: float | None
+    min_gap_vehicle: int | None
+    min_gap_time_s: float | None
+    min_ttc_s: float | None
+    min_ttc_vehicle: int | None
+    min_ttc_time_s: float | None
+    overlap_steps: int
+    first_overlap_time_s: float | None
+    collisions: int
+    teleports: int
+    events_by_kind: dict[str, int]
+
+
+@dataclass(frozen=True)
+class Comfort:
+    """Followers' largest command, the share of instants with a clipped command, RMS jerk."""
+
+    max_abs_command_mps2: float | None
+    saturated_time_share: float | None
+    rms_jerk_mps3: float | None
+
+
+@dataclass(frozen=True)
+class Energy:
+    """Fuel and CO2 integrated over time and summed over vehicles (None without emissions)."""
+
+    fuel_total_mg: float | None
+    co2_total_mg: float | None
+
+
+_SECTIONS = {"string_stability": StringStability, "safety": Safety, "comfort": Comfort,
+             "energy": Energy}
+
+
+@dataclass(frozen=True)
+class Metrics(Mapping):
+    """The run record: computed once (:func:`reduce_run`), serialised to ``metrics.json``,
+    read by reports, sweeps and the CLI.
+
+    Sections are typed (``m.string_stability.strict_l2``, ``m.safety.min_gap_m``); the
+    record is also a read-only mapping with the layout of ``metrics.json``
+    (``m["safety"]["min_gap_m"]``), the data contract users build on. The run-level fields
+    (``status`` onwards) are filled by the runner; a record computed from files alone has
+    them None.
+    """
+
+    name: str | None
+    plant: str | None
+    protocol: str | None
+    topology: str | None
+    leader_profile: str | None
+    n_vehicles: int
+    duration_s: float
+    string_stability: StringStability
+    safety: Safety
+    comfort: Comfort
+    energy: Energy
+    status: str | None = None
+    wall_time_s: float | None = None
+    platoon_version: str | None = None
+    sumo_version: list | None = None
+    diverged: dict[str, Any] | None = None
+    comms: dict[str, Any] | None = None
+    outcome: dict[str, Any] | None = None
+    schema: int = SCHEMA_VERSION
+
+    # ------------------------------------------------------------ conversions
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``metrics.json`` layout: strict JSON (no NaN), None-valued run fields left out."""
+        return dict(self._dict)
+
+    @cached_property
+    def _dict(self) -> dict[str, Any]:
+        out = {"schema": self.schema}
+        for f in fields(self):
+            if f.name == "schema":
+                continue
+            value = getattr(self, f.name)
+            if f.name in _SECTIONS:
+                value = asdict(value)
+                if f.name == "string_stability":
+                    value["per_vehicle"] = list(value["per_vehicle"])
+            if value is None and f.name not in ("name", "plant", "protocol", "topology",
+                                                 "leader_profile"):
+                continue
+            out[f.name] = value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, file: str | None = None) -> Metrics:
+        """The record from its ``metrics.json`` layout.
+
+        Raises
+        ------
+        StaleMetrics
+            Another (older) schema version: recompute with :func:`load_metrics`.
+        InputError
+            A section or field is missing or unknown.
+        """
+        schema = data.get("schema")
+        if schema != SCHEMA_VERSION:
+            raise StaleMetrics(f"schema {schema!r}, this version reads {SCHEMA_VERSION}",
+                               file=file, field="schema")
+        known = {f.name for f in fields(cls)}
+        extra = sorted(set(data) - known)
+        if extra:
+            raise InputError(f"unknown field(s) {', '.join(extra)}", file=file)
+        kw: dict[str, Any] = {}
+        try:
+            for key, value in data.items():
+                if key in _SECTIONS:
+                    section = dict(value)
+                    if key == "string_stability":
+                        section["per_vehicle"] = tuple(FollowerNorms(**r)
+                                                       for r in section["per_vehicle"])
+                    value = _SECTIONS[key](**section)
+                kw[key] = value
+            return cls(**kw)
+        except (TypeError, KeyError, AttributeError) as exc:
+            raise InputError(f"not a metrics record of schema {SCHEMA_VERSION} ({exc})",
+                             file=file) from None
+
+    def with_run(self, **run_fields: Any) -> Metrics:
+        """A copy with the runner's fields (``status``, ``wall_time_s``, ``comms``...) set."""
+        import dataclasses
+
+        return dataclasses.replace(self, **run_fields)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """One row per follower: its norms and ratios (the report's per-vehicle table)."""
+        df = pd.DataFrame([asdict(r) for r in self.string_stability.per_vehicle],
+                          columns=[f.name for f in fields(FollowerNorms)])
+        df.insert(0, "run", self.name)
+        return df
+
+    def summary_row(self) -> dict[str, Any]:
+        """One flat row of headline figures (the comparison table's columns)."""
+        ss, sa, co, en = self.string_stability, self.safety, self.comfort, self.energy
+        g = ss.growth
+        return {
+            "protocol": self.protocol,
+            "topology": self.topology,
+            "status": self.status,
+            "head_to_tail_l2": ss.head_to_tail_ratio_l2,
+            "head_to_tail_linf": ss.head_to_tail_ratio_linf,
+            "growth": g.get("label") or growth_label(g),
+            "growth_class": g["class"],
+            "max_peak_error_m": ss.max_peak_abs_error_m,
+            "strict_l2": ss.strict_l2,
+            "strict_linf": ss.strict_linf,
+            "min_gap_m": sa.min_gap_m,
+            "min_ttc_s": sa.min_ttc_s,
+            "collisions": sa.collisions,
+            "overlap_steps": sa.overlap_steps,
+            "max_abs_command_mps2": co.max_abs_command_mps2,
+            "saturated_time_share": co.saturated_time_share,
+            "rms_jerk_mps3": co.rms_jerk_mps3,
+            "fuel_total_mg": en.fuel_total_mg,
+            "co2_total_mg": en.co2_total_mg,
+        }
+
+    # ------------------------------------------------------------ the metrics.json view
+
+    def __getitem__(self, key: str) -> Any:
+        return self._dict[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._dict)
+
+    def __len__(self) -> int:
+        return len(self._dict)
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, Metrics):
+            return self._dict == other._dict
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+
 def _end_split(t_start: float, t_end: float, discard_s: float) -> float:
     """Start of the end window (see :data:`END_WINDOW_FRACTION`)."""
     t0 = t_start + discard_s
     return t_end - END_WINDOW_FRACTION * max(t_end - t0, 0.0)
-
-
-def _error_norms(traj: pd.DataFrame, discard_s: float) -> pd.DataFrame:
-    """Per-follower peak (over all kept samples and before the end window), L2 and RMS of
-    the spacing error."""
-    t0 = traj["time_s"].min() + discard_s
-    split = _end_split(traj["time_s"].min(), traj["time_s"].max(), discard_s)
-    rows = []
-    for vehicle, g in traj[traj["vehicle"] >= 1].groupby("vehicle", sort=True):
-        g = g[(g["time_s"] >= t0 - 1e-12) & np.isfinite(g["spacing_error_m"])]
-        t = g["time_s"].to_numpy(dtype=float)
-        e = g["spacing_error_m"].to_numpy(dtype=float)
-        if t.size == 0:
-            rows.append((int(vehicle), np.nan, np.nan, np.nan, 0.0, np.nan))
-            continue
-        span = float(t[-1] - t[0])
-        l2 = math.sqrt(scipy.integrate.trapezoid(e**2, t)) if t.size > 1 else 0.0
-        rms = l2 / math.sqrt(span) if span > 0 else float(np.abs(e).max())
-        early = np.abs(e[t < split])
-        rows.append((int(vehicle), float(np.abs(e).max()), l2, rms, span,
-                     float(early.max()) if early.size else np.nan))
-    return pd.DataFrame(rows, columns=NORM_COLUMNS)
 
 
 NORM_COLUMNS = ["vehicle", "peak_abs_error_m", "l2_error", "rms_error_m", "span_s",
@@ -133,48 +360,12 @@ def window_text(discard_s: float, off_equilibrium: bool) -> str:
     return "strict verdicts over the whole run (it starts in formation)"
 
 
-def _analytic_withheld(config: dict, comfort: dict[str, Any], safety: dict[str, Any]
-                       ) -> list[str]:
+def _analytic_withheld(config: dict, comfort: Comfort, safety: Safety) -> list[str]:
     """:func:`platoon.analysis.frequency.analytic_withheld` with what the run itself showed."""
     from platoon.analysis.frequency import analytic_withheld
 
-    kinds = safety.get("events_by_kind") or {}
-    return analytic_withheld(config, saturated_time_share=comfort.get("saturated_time_share"),
-                             cut_ins=int(kinds.get("cut-in", 0)))
-
-
-def _safety(traj: pd.DataFrame, events: pd.DataFrame | None) -> dict[str, Any]:
-    fol = traj[traj["vehicle"] >= 1]
-    gaps = fol["gap_m"].to_numpy(dtype=float)
-    out: dict[str, Any] = {"min_gap_m": None, "min_gap_vehicle": None, "min_gap_time_s": None}
-    if np.isfinite(gaps).any():
-        k = int(np.nanargmin(gaps))
-        out.update(
-            min_gap_m=float(gaps[k]),
-            min_gap_vehicle=int(fol["vehicle"].iloc[k]),
-            min_gap_time_s=float(fol["time_s"].iloc[k]),
-        )
-    speed = traj.pivot_table(index="time_s", columns="vehicle", values="speed_mps", dropna=False)
-    gap = traj.pivot_table(index="time_s", columns="vehicle", values="gap_m", dropna=False)
-    closing = (speed - speed.shift(1, axis=1)).iloc[:, 1:]
-    g = gap.iloc[:, 1:]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ttc = np.where(
-            (closing.to_numpy() > 0) & (g.to_numpy() > 0), g.to_numpy() / closing.to_numpy(), np.nan
-        )
-    out.update(min_ttc_s=None, min_ttc_vehicle=None, min_ttc_time_s=None)
-    if np.isfinite(ttc).any():
-        r, c = np.unravel_index(np.nanargmin(ttc), ttc.shape)
-        out.update(
-            min_ttc_s=float(ttc[r, c]),
-            min_ttc_vehicle=int(g.columns[c]),
-            min_ttc_time_s=float(g.index[r]),
-        )
-    overlap = fol[fol["gap_m"] <= 0]
-    out["overlap_steps"] = int(len(overlap))
-    out["first_overlap_time_s"] = float(overlap["time_s"].min()) if len(overlap) else None
-    out.update(_event_counts(events))
-    return out
+    return analytic_withheld(config, saturated_time_share=comfort.saturated_time_share,
+                             cut_ins=int(safety.events_by_kind.get("cut-in", 0)))
 
 
 def _event_counts(events: pd.DataFrame | None) -> dict[str, Any]:
@@ -186,118 +377,11 @@ def _event_counts(events: pd.DataFrame | None) -> dict[str, Any]:
     }
 
 
-def _comfort(traj: pd.DataFrame) -> dict[str, Any]:
-    fol = traj[traj["vehicle"] >= 1]
-    cmd = fol["command_mps2"].to_numpy(dtype=float)
-    out: dict[str, Any] = {
-        "max_abs_command_mps2": _finite(np.nanmax(np.abs(cmd))) if np.isfinite(cmd).any() else None,
-        "saturated_time_share": None,
-        "rms_jerk_mps3": None,
-    }
-    if "saturated" in fol.columns:
-        per_t = fol.groupby("time_s")["saturated"].apply(lambda s: bool(s.fillna(False).any()))
-        out["saturated_time_share"] = float(per_t.mean()) if len(per_t) else None
-    jerks = []
-    for _, g in fol.groupby("vehicle"):
-        t = g["time_s"].to_numpy(dtype=float)
-        a = g["accel_mps2"].to_numpy(dtype=float)
-        if t.size > 1:
-            j = np.diff(a) / np.diff(t)
-            jerks.append(j[np.isfinite(j)])
-    if jerks and sum(j.size for j in jerks):
-        out["rms_jerk_mps3"] = float(np.sqrt(np.mean(np.concatenate(jerks) ** 2)))
-    return out
-
-
-def _energy(traj: pd.DataFrame) -> dict[str, Any]:
-    out: dict[str, Any] = {"fuel_total_mg": None, "co2_total_mg": None}
-    for col, key in (("fuel_mg_per_s", "fuel_total_mg"), ("co2_mg_per_s", "co2_total_mg")):
-        if col not in traj.columns:
-            continue
-        total = 0.0
-        for _, g in traj.groupby("vehicle"):
-            g = g[np.isfinite(g[col])]
-            if len(g) > 1:
-                total += float(scipy.integrate.trapezoid(g[col], g["time_s"]))
-        out[key] = total
-    return out
-
-
-def run_metrics(
-    trajectories: pd.DataFrame,
-    config: dict,
-    events: pd.DataFrame | None = None,
-    *,
-    tol: float = DEFAULT_TOL,
-    floor_m: float = DEFAULT_FLOOR_M,
-    discard_s: float | None = None,
-) -> dict[str, Any]:
-    r"""String-stability, safety, comfort and energy figures of one run (``metrics.json``).
-
-    Per follower :math:`i \ge 1`: :math:`\|e_i\|_\infty = \max_t |e_i|`,
-    :math:`\|e_i\|_2 = (\int e_i^2\,dt)^{1/2}` (trapezoid rule; unit m s^1/2) and
-    :math:`\mathrm{RMS} = \|e_i\|_2 / \sqrt{T}`; pairwise ratios
-    :math:`\|e_i\|/\|e_{i-1}\|` (:math:`i \ge 2`), head-to-tail :math:`\|e_{N-1}\|/\|e_1\|`,
-    strict verdicts (every pairwise ratio :math:`\le 1 + \text{tol}`; pairs whose norms are
-    both below the floor count as satisfied) and the growth class (:func:`classify_growth`).
-
-    Parameters
-    ----------
-    trajectories : DataFrame
-        Long-format trajectories (SPEC data contract).
-    config : dict
-        The resolved configuration (``name``, ``plant``, ``[controller]``... are echoed).
-    events : DataFrame, optional
-        ``events.csv`` rows; collisions are counted from them.
-    tol : float
-        Relative tolerance of the strict verdicts.
-    floor_m : float
-        Error level (peak, m; and ``floor_m * sqrt(T)`` for L2) below which nothing is
-        measurable.
-    discard_s : float, optional
-        Start-up time excluded from the error norms and strict verdicts; default: the
-        configuration's ``[output] discard_s`` (0 when absent).  ``string_stability.window``
-        says which window was used and whether the run started off equilibrium.
-
-    Returns
-    -------
-    dict
-        JSON-serialisable (no NaN: missing values are ``None``).  Sections:
-
-        * ``string_stability`` - the figures above, ``per_vehicle`` rows, ``growth``;
-        * ``safety`` - ``min_gap_m`` (and where / when), ``min_ttc_s`` = min over followers and
-          samples with closing speed :math:`v_i - v_{i-1} > 0` and gap > 0 of
-          gap / closing speed, ``overlap_steps`` (follower samples with gap <= 0, which an
-          ideal plant does not report as collisions), ``collisions`` / ``teleports`` /
-          ``events_by_kind`` from ``events``;
-        * ``comfort`` - ``max_abs_command_mps2`` (followers), ``saturated_time_share`` (share
-          of logged instants at which any follower's command was clipped),
-          ``rms_jerk_mps3`` (finite differences of ``accel_mps2``);
-        * ``energy`` - ``fuel_total_mg`` / ``co2_total_mg`` (trapezoid integral over time,
-          summed over vehicles) when those columns exist, else ``None``;
-        * ``status`` - passed through from ``config["status"]`` (or ``[run] status``).
-    """
-    missing = [c for c in REQUIRED_COLUMNS if c not in trajectories.columns]
-    if missing:
-        raise InputError(f"trajectories miss column(s) {', '.join(missing)}")
-    discard_s = resolve_discard(config, discard_s)
-    traj = trajectories.sort_values(["vehicle", "time_s"], kind="stable")
-    n = int(traj["vehicle"].nunique())
-    if n < 2:
-        raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
-    times = traj["time_s"].to_numpy(dtype=float)
-    return _assemble(
-        _error_norms(traj, discard_s), _safety(traj, events), _comfort(traj), _energy(traj),
-        n=n, duration_s=float(times.max() - times.min()), config=config, tol=tol,
-        floor_m=floor_m, discard_s=discard_s,
-    )
-
-
 def _assemble(
     norms: pd.DataFrame,
-    safety: dict[str, Any],
-    comfort: dict[str, Any],
-    energy: dict[str, Any],
+    safety: Safety,
+    comfort: Comfort,
+    energy: Energy,
     *,
     n: int,
     duration_s: float,
@@ -305,23 +389,23 @@ def _assemble(
     tol: float,
     floor_m: float,
     discard_s: float,
-) -> dict[str, Any]:
-    """The metrics dict from the per-follower norms and the safety/comfort/energy parts."""
+) -> Metrics:
+    """The record from the per-follower norms and the safety/comfort/energy parts."""
     span = float(norms["span_s"].max()) if len(norms) else 0.0
     floor_l2 = floor_m * math.sqrt(max(span, 1e-12))
     ratio_l2 = _ratios(norms["l2_error"].to_numpy(), floor_l2)
     ratio_linf = _ratios(norms["peak_abs_error_m"].to_numpy(), floor_m)
-    per_vehicle = [
-        {
-            "vehicle": int(row.vehicle),
-            "peak_abs_error_m": _finite(row.peak_abs_error_m),
-            "l2_error_m_sqrt_s": _finite(row.l2_error),
-            "rms_error_m": _finite(row.rms_error_m),
-            "ratio_l2": ratio_l2[k],
-            "ratio_linf": ratio_linf[k],
-        }
+    per_vehicle = tuple(
+        FollowerNorms(
+            vehicle=int(row.vehicle),
+            peak_abs_error_m=_finite(row.peak_abs_error_m),
+            l2_error_m_sqrt_s=_finite(row.l2_error),
+            rms_error_m=_finite(row.rms_error_m),
+            ratio_l2=ratio_l2[k],
+            ratio_linf=ratio_linf[k],
+        )
         for k, row in enumerate(norms.itertuples(index=False))
-    ]
+    )
 
     def head_tail(col: str, floor: float) -> float | None:
         v = norms[col].to_numpy(dtype=float)
@@ -384,51 +468,46 @@ def _assemble(
         else None
     )
     status = config.get("status", _get(config, "run", "status"))
-    return {
-        "schema": 1,
-        "name": config.get("name"),
-        "plant": config.get("plant"),
-        "protocol": _get(config, "controller", "protocol"),
-        "topology": _get(config, "controller", "topology"),
-        "leader_profile": _get(config, "leader", "profile"),
-        "n_vehicles": n,
-        "duration_s": duration_s,
-        "status": status,
-        "string_stability": {
-            "definition": (
-                "strict Lp string stability (Ploeg et al. 2014): ||e_i||_p <= ||e_{i-1}||_p "
-                "for i=2..N-1, p in {2, inf}; judged as ratio <= 1 + tolerance_rel"
-            ),
-            "tolerance_rel": tol,
-            "error_floor_m": floor_m,
-            "discard_s": discard_s,
-            "window": {
-                "discard_s": discard_s,
-                "starts_off_equilibrium": starts_off_equilibrium(config),
-                "text": window_text(discard_s, starts_off_equilibrium(config)),
-            },
-            "per_vehicle": per_vehicle,
-            "head_to_tail_ratio_l2": _finite(head_tail("l2_error", floor_l2)),
-            "head_to_tail_ratio_linf": _finite(head_tail("peak_abs_error_m", floor_m)),
-            "max_pairwise_ratio_l2": max_ratio(ratio_l2),
-            "max_pairwise_ratio_linf": max_ratio(ratio_linf),
-            "strict_l2": _verdict(ratio_l2, tol),
-            "strict_linf": _verdict(ratio_linf, tol),
-            "max_peak_abs_error_m": _finite(np.nanmax(peaks)) if np.isfinite(peaks).any() else None,
-            "growth": growth,
-        },
-        "safety": safety,
-        "comfort": comfort,
-        "energy": energy,
-    }
+    off = starts_off_equilibrium(config)
+    return Metrics(
+        name=config.get("name"),
+        plant=config.get("plant"),
+        protocol=_get(config, "controller", "protocol"),
+        topology=_get(config, "controller", "topology"),
+        leader_profile=_get(config, "leader", "profile"),
+        n_vehicles=n,
+        duration_s=duration_s,
+        status=status,
+        string_stability=StringStability(
+            tolerance_rel=tol,
+            error_floor_m=floor_m,
+            discard_s=discard_s,
+            window={"discard_s": discard_s, "starts_off_equilibrium": off,
+                    "text": window_text(discard_s, off)},
+            per_vehicle=per_vehicle,
+            head_to_tail_ratio_l2=_finite(head_tail("l2_error", floor_l2)),
+            head_to_tail_ratio_linf=_finite(head_tail("peak_abs_error_m", floor_m)),
+            max_pairwise_ratio_l2=max_ratio(ratio_l2),
+            max_pairwise_ratio_linf=max_ratio(ratio_linf),
+            strict_l2=_verdict(ratio_l2, tol),
+            strict_linf=_verdict(ratio_linf, tol),
+            max_peak_abs_error_m=(_finite(np.nanmax(peaks)) if np.isfinite(peaks).any()
+                                  else None),
+            growth=growth,
+        ),
+        safety=safety,
+        comfort=comfort,
+        energy=energy,
+    )
 
 
-class _Streamed:
-    """Running reductions of one run's trajectories, fed one Parquet row group at a time.
+class _Reducer:
+    """The one reducer of a run's trajectories: running sums and extremes fed whole steps
+    of every vehicle at a time (a Parquet row group, or a whole DataFrame laid out so).
 
-    They reproduce :func:`_error_norms`, :func:`_safety`, :func:`_comfort` and
-    :func:`_energy` exactly (trapezoid sums carried across row groups), so the metrics of a
-    long run need memory for one row group, not for the whole record.
+    Trapezoid sums and finite differences carry across chunks, so the metrics of a long run
+    need memory for one row group, whatever its length, and do not depend on how the
+    record was cut into chunks.
     """
 
     def __init__(self, n: int, discard_s: float, end_split: float) -> None:
@@ -461,7 +540,7 @@ class _Streamed:
         n = self.n
         if len(df) % n or not np.array_equal(df["vehicle"].to_numpy()[:n], np.arange(n)):
             raise InputError("trajectories.parquet row groups are not whole steps of every "
-                             "vehicle; use run_metrics on the DataFrame")
+                             "vehicle; use run_metrics on the DataFrame")  # see _whole_steps
 
         def wide(col: str) -> np.ndarray:
             return df[col].to_numpy(dtype=float).reshape(-1, n)
@@ -581,32 +660,144 @@ class _Streamed:
             rows.append((j + 1, float(self.peak[j]), l2, rms, span, early))
         return pd.DataFrame(rows, columns=NORM_COLUMNS)
 
-    def safety(self, events: pd.DataFrame | None) -> dict[str, Any]:
+    def safety(self, events: pd.DataFrame | None) -> Safety:
         gap, gv, gt = self.min_gap
         ttc, tv, tt = self.min_ttc
-        return {
-            "min_gap_m": float(gap) if gv is not None else None,
-            "min_gap_vehicle": gv,
-            "min_gap_time_s": gt,
-            "min_ttc_s": float(ttc) if tv is not None else None,
-            "min_ttc_vehicle": tv,
-            "min_ttc_time_s": tt,
-            "overlap_steps": self.overlaps,
-            "first_overlap_time_s": self.first_overlap,
+        return Safety(
+            min_gap_m=float(gap) if gv is not None else None,
+            min_gap_vehicle=gv,
+            min_gap_time_s=gt,
+            min_ttc_s=float(ttc) if tv is not None else None,
+            min_ttc_vehicle=tv,
+            min_ttc_time_s=tt,
+            overlap_steps=self.overlaps,
+            first_overlap_time_s=self.first_overlap,
             **_event_counts(events),
-        }
+        )
 
-    def comfort(self, has_saturated: bool) -> dict[str, Any]:
-        return {
-            "max_abs_command_mps2": _finite(self.max_cmd) if np.isfinite(self.max_cmd) else None,
-            "saturated_time_share": (self.sat_times / self.times
-                                     if has_saturated and self.times else None),
-            "rms_jerk_mps3": (math.sqrt(self.jerk_sq / self.jerk_n) if self.jerk_n else None),
-        }
+    def comfort(self, has_saturated: bool) -> Comfort:
+        return Comfort(
+            max_abs_command_mps2=_finite(self.max_cmd) if np.isfinite(self.max_cmd) else None,
+            saturated_time_share=(self.sat_times / self.times
+                                  if has_saturated and self.times else None),
+            rms_jerk_mps3=(math.sqrt(self.jerk_sq / self.jerk_n) if self.jerk_n else None),
+        )
 
-    def energies(self) -> dict[str, Any]:
-        return {"fuel_total_mg": self.energy.get("fuel_mg_per_s"),
-                "co2_total_mg": self.energy.get("co2_mg_per_s")}
+    def energies(self) -> Energy:
+        return Energy(fuel_total_mg=self.energy.get("fuel_mg_per_s"),
+                      co2_total_mg=self.energy.get("co2_mg_per_s"))
+
+
+def reduce_run(
+    chunks: Iterable[pd.DataFrame],
+    n: int,
+    config: dict,
+    events: pd.DataFrame | None = None,
+    *,
+    t_range: tuple[float, float],
+    columns: Iterable[str],
+    tol: float = DEFAULT_TOL,
+    floor_m: float = DEFAULT_FLOOR_M,
+    discard_s: float | None = None,
+) -> Metrics:
+    r"""The run record from trajectories fed as chunks of whole steps (every vehicle, in order).
+
+    Per follower :math:`i \ge 1`: :math:`\|e_i\|_\infty = \max_t |e_i|`,
+    :math:`\|e_i\|_2 = (\int e_i^2\,dt)^{1/2}` (trapezoid rule; unit m s^1/2) and
+    :math:`\mathrm{RMS} = \|e_i\|_2 / \sqrt{T}`; pairwise ratios
+    :math:`\|e_i\|/\|e_{i-1}\|` (:math:`i \ge 2`), head-to-tail :math:`\|e_{N-1}\|/\|e_1\|`,
+    strict verdicts (every pairwise ratio :math:`\le 1 + \text{tol}`; pairs whose norms are
+    both below the floor count as satisfied) and the growth class
+    (:func:`platoon.analysis.growth.classify_growth`, with the analytic class where the loop
+    is LTI).  Safety: ``min_gap_m`` (and where / when), ``min_ttc_s`` = min over followers and
+    samples with closing speed :math:`v_i - v_{i-1} > 0` and gap > 0 of gap / closing speed,
+    ``overlap_steps`` (follower samples with gap <= 0), event counts.  Comfort: the followers'
+    largest :math:`|u|`, the share of logged instants with any follower's command clipped,
+    RMS jerk (finite differences of ``accel_mps2``).  Energy: trapezoid integrals of
+    ``fuel_mg_per_s`` / ``co2_mg_per_s`` summed over vehicles.
+
+    Parameters
+    ----------
+    chunks : iterable of DataFrame
+        Trajectory rows, time-major: each chunk holds whole steps of all ``n`` vehicles.
+    n : int
+        Vehicles (leader included).
+    config : dict
+        The resolved configuration (``name``, ``plant``, ``[controller]``... are echoed).
+    events : DataFrame, optional
+        ``events.csv`` rows; collisions, teleports and cut-ins are counted from them.
+    t_range : (float, float)
+        The record's first and last instants (the end window that tells settled followers).
+    columns : iterable of str
+        The trajectory columns present (``saturated`` and emissions are optional).
+    tol, floor_m : float
+        Relative tolerance of the strict verdicts; error level (m) below which nothing is
+        measurable (``floor_m * sqrt(T)`` for L2).
+    discard_s : float, optional
+        Start-up time excluded from the norms and verdicts; default ``[output] discard_s``.
+    """
+    discard_s = resolve_discard(config, discard_s)
+    if n < 2:
+        raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
+    acc = _Reducer(n, discard_s, _end_split(*t_range, discard_s))
+    for chunk in chunks:
+        acc.add(chunk)
+    if acc.t_start is None:
+        raise InputError("no rows", field="trajectories")
+    return _assemble(
+        acc.norms(), acc.safety(events), acc.comfort("saturated" in set(columns)),
+        acc.energies(), n=n, duration_s=acc.t_end - acc.t_start, config=config, tol=tol,
+        floor_m=floor_m, discard_s=discard_s,
+    )
+
+
+#: Optional trajectory columns the reducer reads.
+_OPTIONAL = ("saturated", "fuel_mg_per_s", "co2_mg_per_s")
+
+
+def _whole_steps(trajectories: pd.DataFrame) -> tuple[pd.DataFrame, int]:
+    """The rows as whole steps of every vehicle, time-major (vehicles renumbered 0..n-1 in
+    order; a vehicle missing at an instant gets a row of NaN)."""
+    traj = trajectories
+    vehicles = np.sort(traj["vehicle"].unique())
+    n = int(vehicles.size)
+    times = np.sort(traj["time_s"].unique())
+    traj = traj.assign(vehicle=np.searchsorted(vehicles, traj["vehicle"].to_numpy()))
+    traj = traj.drop_duplicates(["time_s", "vehicle"], keep="last")
+    if len(traj) != times.size * n:
+        grid = pd.MultiIndex.from_product([times, np.arange(n)], names=["time_s", "vehicle"])
+        traj = traj.set_index(["time_s", "vehicle"]).reindex(grid).reset_index()
+    return traj.sort_values(["time_s", "vehicle"], kind="stable"), n
+
+
+def run_metrics(
+    trajectories: pd.DataFrame,
+    config: dict,
+    events: pd.DataFrame | None = None,
+    *,
+    tol: float = DEFAULT_TOL,
+    floor_m: float = DEFAULT_FLOOR_M,
+    discard_s: float | None = None,
+) -> Metrics:
+    """The run record (:func:`reduce_run`) of trajectories held in memory.
+
+    Parameters
+    ----------
+    trajectories : DataFrame
+        Long-format trajectories (SPEC data contract), any row order.
+    config, events, tol, floor_m, discard_s
+        As for :func:`reduce_run`.
+    """
+    missing = [c for c in REQUIRED_COLUMNS if c not in trajectories.columns]
+    if missing:
+        raise InputError(f"trajectories miss column(s) {', '.join(missing)}")
+    if trajectories["vehicle"].nunique() < 2:
+        n = int(trajectories["vehicle"].nunique())
+        raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
+    steps, n = _whole_steps(trajectories)
+    t = steps["time_s"].to_numpy(dtype=float)
+    return reduce_run([steps], n, config, events, t_range=(float(t.min()), float(t.max())),
+                      columns=steps.columns, tol=tol, floor_m=floor_m, discard_s=discard_s)
 
 
 def run_metrics_from_parquet(
@@ -617,9 +808,9 @@ def run_metrics_from_parquet(
     tol: float = DEFAULT_TOL,
     floor_m: float = DEFAULT_FLOOR_M,
     discard_s: float | None = None,
-) -> dict[str, Any]:
-    """:func:`run_metrics` of a ``trajectories.parquet`` written by the runner, read one row
-    group at a time (memory for one row group, whatever the run's length).
+) -> Metrics:
+    """The run record (:func:`reduce_run`) of a ``trajectories.parquet`` written by the runner,
+    read one row group at a time (memory for one row group, whatever the run's length).
 
     The runner writes whole steps of every vehicle per row group, time-major; a file that is
     not laid out so is refused (:class:`~platoon.errors.InputError`): load it and use
@@ -628,7 +819,6 @@ def run_metrics_from_parquet(
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    discard_s = resolve_discard(config, discard_s)
     try:
         pf = pq.ParquetFile(path)
     except (OSError, pa.ArrowException) as exc:
@@ -640,8 +830,7 @@ def run_metrics_from_parquet(
     n = int(_get(config, "platoon", "size", default=0) or 0)
     if n < 2:
         raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
-    wanted = [c for c in (*REQUIRED_COLUMNS, "saturated", "fuel_mg_per_s", "co2_mg_per_s")
-              if c in names]
+    wanted = [c for c in (*REQUIRED_COLUMNS, *_OPTIONAL) if c in names]
     if pf.metadata.num_rows == 0:
         raise InputError("no rows", file=str(path))
     try:  # the record's first and last instants, for the end window
@@ -649,56 +838,87 @@ def run_metrics_from_parquet(
         last = pf.read_row_group(pf.num_row_groups - 1, columns=["time_s"]).column("time_s")
     except (OSError, pa.ArrowException) as exc:
         raise _unreadable(Path(path), exc) from None
-    split = _end_split(float(first[0].as_py()), float(last[len(last) - 1].as_py()), discard_s)
-    acc = _Streamed(n, discard_s, split)
-    for k in range(pf.num_row_groups):
+
+    def groups() -> Iterator[pd.DataFrame]:
+        for k in range(pf.num_row_groups):
+            try:
+                yield pf.read_row_group(k, columns=wanted).to_pandas()
+            except (OSError, pa.ArrowException) as exc:
+                raise _unreadable(Path(path), exc) from None
+
+    return reduce_run(groups(), n, config, events,
+                      t_range=(float(first[0].as_py()), float(last[len(last) - 1].as_py())),
+                      columns=names, tol=tol, floor_m=floor_m, discard_s=discard_s)
+
+
+def load_metrics(run_dir: str | Path | Run) -> Metrics:
+    """A run's record: its ``metrics.json``, or, for a run of an older schema (or none),
+    recomputed from its files (streamed) with the runner's fields kept and the outcome
+    restated.
+
+    Raises
+    ------
+    InputError
+        The directory is not a readable run, or ``metrics.json`` is not strict JSON.
+    """
+    from platoon import rundir as rd
+    from platoon.analysis.outcome import run_outcome
+
+    run = run_dir if isinstance(run_dir, Run) else load_run(run_dir)
+    if run.metrics is not None:
         try:
-            group = pf.read_row_group(k, columns=wanted).to_pandas()
-        except (OSError, pa.ArrowException) as exc:
-            raise _unreadable(Path(path), exc) from None
-        acc.add(group)
-    if acc.t_start is None:
-        raise InputError("no rows", file=str(path))
-    return _assemble(
-        acc.norms(), acc.safety(events), acc.comfort("saturated" in names), acc.energies(),
-        n=n, duration_s=acc.t_end - acc.t_start, config=config, tol=tol, floor_m=floor_m,
-        discard_s=discard_s,
-    )
+            return Metrics.from_dict(run.metrics, file=str(run.path / rd.METRICS))
+        except StaleMetrics:
+            pass
+    try:
+        fresh = run_metrics_from_parquet(run.trajectories_path, run.config, run.events)
+    except InputError:  # not the runner's layout, or no platoon size in the config
+        fresh = run_metrics(run.trajectories, run.config, run.events)
+    kept = {k: run.metrics[k] for k in ("status", "wall_time_s", "platoon_version",
+                                        "sumo_version", "comms", "diverged")
+            if run.metrics and run.metrics.get(k) is not None}
+    fresh = fresh.with_run(**kept)
+    return fresh.with_run(outcome=run_outcome(fresh, run.config, run.events))
 
 
-def per_vehicle_table(metrics: dict[str, Any]) -> pd.DataFrame:
-    """Tidy per-vehicle table (one row per follower) from a :func:`run_metrics` dict."""
-    rows = metrics["string_stability"]["per_vehicle"]
-    df = pd.DataFrame(rows)
+def read_metrics_json(path: str | Path) -> Metrics:
+    """``metrics.json`` as the typed record (no recomputation; see :func:`load_metrics`)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"unreadable ({exc})", file=str(path)) from None
+    return Metrics.from_dict(data, file=str(path))
+
+
+def per_vehicle_table(metrics: Mapping[str, Any]) -> pd.DataFrame:
+    """Tidy per-vehicle table (one row per follower) of a record (or its JSON layout)."""
+    if isinstance(metrics, Metrics):
+        return metrics.to_pandas()
+    df = pd.DataFrame(metrics["string_stability"]["per_vehicle"])
     df.insert(0, "run", metrics.get("name"))
     return df
 
 
-def summary_row(metrics: dict[str, Any]) -> dict[str, Any]:
-    """One flat row of headline figures (the comparison table's columns)."""
+def summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """One flat row of headline figures (:meth:`Metrics.summary_row`) of a record or of its
+    JSON layout (a run of an older schema)."""
+    if isinstance(metrics, Metrics):
+        return metrics.summary_row()
     ss = metrics["string_stability"]
     g = ss["growth"]
-    growth = g.get("label") or growth_label(g)
+    sa, co, en = metrics["safety"], metrics["comfort"], metrics["energy"]
     return {
-        "protocol": metrics.get("protocol"),
-        "topology": metrics.get("topology"),
+        "protocol": metrics.get("protocol"), "topology": metrics.get("topology"),
         "status": metrics.get("status"),
         "head_to_tail_l2": ss["head_to_tail_ratio_l2"],
         "head_to_tail_linf": ss["head_to_tail_ratio_linf"],
-        "growth": growth,
-        "growth_class": g["class"],
-        "max_peak_error_m": ss["max_peak_abs_error_m"],
-        "strict_l2": ss["strict_l2"],
-        "strict_linf": ss["strict_linf"],
-        "min_gap_m": metrics["safety"]["min_gap_m"],
-        "min_ttc_s": metrics["safety"]["min_ttc_s"],
-        "collisions": metrics["safety"]["collisions"],
-        "overlap_steps": metrics["safety"].get("overlap_steps"),
-        "max_abs_command_mps2": metrics["comfort"]["max_abs_command_mps2"],
-        "saturated_time_share": metrics["comfort"]["saturated_time_share"],
-        "rms_jerk_mps3": metrics["comfort"]["rms_jerk_mps3"],
-        "fuel_total_mg": metrics["energy"]["fuel_total_mg"],
-        "co2_total_mg": metrics["energy"]["co2_total_mg"],
+        "growth": g.get("label") or growth_label(g), "growth_class": g["class"],
+        "max_peak_error_m": ss["max_peak_abs_error_m"], "strict_l2": ss["strict_l2"],
+        "strict_linf": ss["strict_linf"], "min_gap_m": sa["min_gap_m"],
+        "min_ttc_s": sa["min_ttc_s"], "collisions": sa["collisions"],
+        "overlap_steps": sa.get("overlap_steps"),
+        "max_abs_command_mps2": co["max_abs_command_mps2"],
+        "saturated_time_share": co["saturated_time_share"], "rms_jerk_mps3": co["rms_jerk_mps3"],
+        "fuel_total_mg": en["fuel_total_mg"], "co2_total_mg": en["co2_total_mg"],
     }
-
-

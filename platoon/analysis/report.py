@@ -26,16 +26,6 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from platoon import rundir as rd
-from platoon.analysis import (
-    Run,
-    load_run,
-    per_vehicle_table,
-    read_steps,
-    run_metrics,
-    run_metrics_from_parquet,
-    run_outcome,
-    summary_row,
-)
 from platoon.analysis.frequency import (
     analytic_gamma_for_config,
     analytic_withheld,
@@ -43,6 +33,8 @@ from platoon.analysis.frequency import (
     sup_gamma_for_config,
     trusted,
 )
+from platoon.analysis.load import Run, load_run, read_steps
+from platoon.analysis.metrics import Metrics, load_metrics, per_vehicle_table, summary_row
 from platoon.errors import InputError
 
 REPORT = "report.html"
@@ -114,28 +106,17 @@ class _View:
     transfer is estimated, with their predecessors (long format)."""
 
     run: Run
-    metrics: dict[str, Any]
+    metrics: Metrics
     errors: pd.DataFrame
     speeds: pd.DataFrame
     gamma_vehicles: list[int]
     gamma_input: pd.DataFrame
 
 
-def _metrics_of(run: Run) -> dict[str, Any]:
-    """Metrics recomputed from the files; runner-only fields (status...) kept from the JSON.
-
-    Streamed one row group at a time from a file the runner wrote; loaded whole otherwise."""
-    try:
-        metrics = run_metrics_from_parquet(run.trajectories_path, run.config, run.events)
-    except InputError:  # not the runner's layout, or no platoon size in the config
-        metrics = run_metrics(run.trajectories, run.config, run.events)
-    if run.metrics:
-        for key in ("status", "wall_time_s", "platoon_version", "sumo_version", "comms",
-                    "diverged"):
-            if run.metrics.get(key) is not None:
-                metrics[key] = run.metrics[key]
-    metrics["outcome"] = run_outcome(metrics, run.config, run.events)
-    return metrics
+def _metrics_of(run: Run) -> Metrics:
+    """The run's record as ``metrics.json`` holds it; recomputed from the files only for a run
+    of an older schema (or without one): :func:`platoon.analysis.metrics.load_metrics`."""
+    return load_metrics(run)
 
 
 def _gamma_vehicles(n: int) -> list[int]:

@@ -24,7 +24,8 @@ def test_good_run_loads(run_dir):
     assert sorted(run.trajectories.vehicle.unique()) == [0, 1, 2, 3]
     assert list(run.events.columns) == ["time_s", "kind", "vehicle", "other", "detail"]
     assert run.metrics is None
-    (run_dir / "metrics.json").write_text(json.dumps(run_metrics(run.trajectories, run.config)))
+    record = run_metrics(run.trajectories, run.config)
+    (run_dir / "metrics.json").write_text(json.dumps(record.to_dict()))
     assert load_run(run_dir).metrics["n_vehicles"] == 4
 
 

@@ -50,7 +50,7 @@ CONFIG = {"name": "synthetic", "controller": {"protocol": "conventional"}}
 
 def metrics_of(errors, **kw):
     m = run_metrics(synthetic(errors, T), CONFIG, **kw)
-    json.dumps(m, allow_nan=False)  # JSON-serialisable, no NaN
+    json.dumps(m.to_dict(), allow_nan=False)  # JSON-serialisable, no NaN
     return m["string_stability"]
 
 
@@ -155,7 +155,7 @@ def test_safety_comfort_energy_and_status():
         }
     )
     m = run_metrics(traj, {**CONFIG, "status": "collision"}, events)
-    json.dumps(m, allow_nan=False)
+    json.dumps(m.to_dict(), allow_nan=False)
     s = m["safety"]
     assert s["min_gap_m"] == pytest.approx(SPACING_M - 8.0, abs=1e-9)
     assert s["min_gap_vehicle"] == 2
@@ -194,7 +194,7 @@ def test_rms_jerk_of_a_sinusoidal_acceleration():
 def _steady(run_dir, discard_s):
     run = load_run(run_dir)
     m = run_metrics(run.trajectories, run.config, run.events, discard_s=discard_s)
-    json.dumps(m, allow_nan=False)
+    json.dumps(m.to_dict(), allow_nan=False)
     return m["string_stability"]
 
 

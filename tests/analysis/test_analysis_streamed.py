@@ -1,4 +1,5 @@
-"""Metrics streamed one Parquet row group at a time equal the in-memory metrics."""
+"""The one reducer: metrics do not depend on how the record is cut into row groups (one
+whole DataFrame, single steps, 7 steps...), and its norms equal an independent trapezoid."""
 
 import math
 
@@ -6,13 +7,16 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import scipy.integrate
 
-from platoon.analysis import run_metrics, run_metrics_from_parquet
+from platoon.analysis import Metrics, run_metrics, run_metrics_from_parquet
 from platoon.config import experiment_from_dict, to_dict
 from platoon.runner import simulate
 
 
 def _close(a, b, path=""):
+    if isinstance(a, Metrics):
+        a, b = a.to_dict(), b.to_dict()
     if isinstance(a, dict):
         assert set(a) == set(b), path
         for k in a:
@@ -82,4 +86,14 @@ def test_streamed_norms_with_gaps_in_a_follower_record(tmp_path):
     pq.write_table(pa.Table.from_pandas(traj, preserve_index=False), path,
                    row_group_size=5 * 7)
     cfg = to_dict(exp)
-    _close(run_metrics(traj, cfg, res.events), run_metrics_from_parquet(path, cfg, res.events))
+    whole = run_metrics(traj, cfg, res.events)
+    _close(whole, run_metrics_from_parquet(path, cfg, res.events))
+    # independent oracle: scipy's trapezoid over each follower's finite samples
+    for row in whole.string_stability.per_vehicle:
+        g = traj[(traj.vehicle == row.vehicle) & traj.spacing_error_m.notna()]
+        t, e = g.time_s.to_numpy(), g.spacing_error_m.to_numpy()
+        assert math.isclose(row.l2_error_m_sqrt_s, math.sqrt(scipy.integrate.trapezoid(e**2, t)),
+                            rel_tol=1e-12)
+        assert math.isclose(row.peak_abs_error_m, abs(e).max(), rel_tol=1e-15)
+        assert math.isclose(row.rms_error_m, row.l2_error_m_sqrt_s / math.sqrt(t[-1] - t[0]),
+                            rel_tol=1e-12)

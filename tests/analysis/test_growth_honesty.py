@@ -80,7 +80,7 @@ def test_seven_followers_of_a_hump_cannot_decide_growth():
 
 def test_lti_loop_is_classified_from_the_analytic_structure():
     m = run_metrics(synthetic(hump_errors(), T), highway_config())
-    json.dumps(m, allow_nan=False)
+    json.dumps(m.to_dict(), allow_nan=False)
     g = m["string_stability"]["growth"]
     assert g["basis"] == "analytic" and g["analytic_withheld"] == []
     # independent: |E_i/E_1| at w0 from analytic_gamma on 200 followers decays after i = 6
