@@ -15,7 +15,7 @@ from pathlib import Path
 
 from platoon import __version__
 from platoon.config import CONTROLLER_NAMES
-from platoon.errors import InputError, SimulationError
+from platoon.errors import InputError, SimulationError, Terminated, terminate_as_interrupt
 from platoon.rundir import output_dir, replacing, swap_in
 
 PAPER_CASES = ("time-varying", "saturated", "gps-delay")
@@ -249,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    previous = _terminate_as_interrupt()
+    previous = terminate_as_interrupt()
     try:
         return COMMANDS[args.command](args)
     except InputError as exc:
@@ -271,24 +271,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread so that every ``finally`` (SUMO's temporary
-    directory, the logger's temporary file, a sweep's child processes) cleans up."""
-
-
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated()
-
-
-def _terminate_as_interrupt():
-    """Turn SIGTERM into :class:`Terminated` for the duration of a command (main thread
-    only); returns the previous handler (None when it could not be installed)."""
-    try:
-        return signal.signal(signal.SIGTERM, _raise_terminated)
-    except ValueError:  # not the main thread (e.g. called from a worker)
-        return None
 
 
 def message_block(head: str, text: str) -> str:

@@ -59,9 +59,8 @@ def compare(
             run_dirs.append(res.path)
             if not quiet:
                 from platoon.analysis import run_outcome
-                from platoon.config import to_dict
 
-                outcome = run_outcome(res.metrics, to_dict(exp), res.events)
+                outcome = run_outcome(res.metrics, variant, res.events)
                 print(f"{p}: {res.status}. {outcome['text']}")
         from platoon.analysis.report import write_comparison_report
 

@@ -1,6 +1,9 @@
-"""Errors that the command line turns into one clear message and exit status 2."""
+"""Errors that the command line turns into one clear message and exit status 2, and SIGTERM
+as an interrupt (so that every ``finally`` cleans up)."""
 
 from __future__ import annotations
+
+import signal
 
 
 class InputError(ValueError):
@@ -36,3 +39,21 @@ class MalformedFile(InputError):
 
 class SimulationError(RuntimeError):
     """The simulator failed while running (SUMO's own error text is part of the message)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that every ``finally`` (SUMO's temporary
+    directory, the logger's temporary file, a sweep's child processes) cleans up."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def terminate_as_interrupt():
+    """Turn SIGTERM into :class:`Terminated` for the duration of a command (main thread
+    only); returns the previous handler (None when it could not be installed)."""
+    try:
+        return signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread (e.g. called from a worker)
+        return None

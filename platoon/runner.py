@@ -254,7 +254,7 @@ def simulate(
     from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
 
     metrics = metrics.with_run(
-        outcome=run_outcome(metrics, to_dict(exp), pd.read_csv(out_dir / rd.EVENTS)))
+        outcome=run_outcome(metrics, exp, pd.read_csv(out_dir / rd.EVENTS)))
     rd.write_json(out_dir / rd.METRICS, metrics.to_dict())
     if exp.output.report:
         _report(out_dir)
@@ -282,7 +282,7 @@ def _metrics(out_dir: Path, exp: Experiment) -> Metrics:
     from platoon.analysis import run_metrics_from_parquet
 
     events = pd.read_csv(out_dir / rd.EVENTS)
-    return run_metrics_from_parquet(out_dir / rd.TRAJECTORIES, to_dict(exp), events)
+    return run_metrics_from_parquet(out_dir / rd.TRAJECTORIES, exp, events)
 
 
 def _report(out_dir: Path) -> None:

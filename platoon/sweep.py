@@ -718,9 +718,9 @@ def _child_main() -> int:
     """Entry point of one run's child process: the request comes as JSON on stdin."""
     request = json.loads(sys.stdin.buffer.read())
     _die_with_parent(request.get("parent_pid"))
-    from platoon.cli import _terminate_as_interrupt
+    from platoon.errors import terminate_as_interrupt
 
-    _terminate_as_interrupt()  # SIGTERM unwinds the run: SUMO's temporary files go
+    terminate_as_interrupt()  # SIGTERM unwinds the run: SUMO's temporary files go
     try:
         from platoon.config import experiment_from_dict
         from platoon.runner import simulate

@@ -40,6 +40,8 @@ with :math:`L_1 = L_2 = L_{\mathrm{path}}` has :math:`E_i = i\, s^2 (s+1)^{-(i+1
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -47,6 +49,9 @@ import pandas as pd
 import scipy.signal
 import scipy.sparse
 
+from controllers.peers import ACCParams
+from platoon.analysis.load import as_experiment
+from platoon.config import CC_PEER, ControllerSpec, Experiment, OperatorSpec
 from platoon.errors import InputError
 
 ArrayOrSparse = np.ndarray | scipy.sparse.sparray
@@ -90,8 +95,8 @@ def laplacian(
     topology: str,
     n: int,
     *,
-    lookahead: int = 2,
-    leader_weight: float = 1.0,
+    lookahead: int = ControllerSpec.lookahead,
+    leader_weight: float = ControllerSpec.leader_weight,
     edges: list | None = None,
 ) -> np.ndarray:
     r"""Graph Laplacian of an ``n``-vehicle platoon (vehicle 0 = leader, zero row).
@@ -129,8 +134,8 @@ def _sparse_laplacian(
     topology: str,
     n: int,
     *,
-    lookahead: int = 2,
-    leader_weight: float = 1.0,
+    lookahead: int = ControllerSpec.lookahead,
+    leader_weight: float = ControllerSpec.leader_weight,
     edges: list | None = None,
 ) -> scipy.sparse.csr_array:
     """:func:`laplacian` as a CSR array (what :func:`analytic_gamma` works with)."""
@@ -306,14 +311,14 @@ def analytic_gamma(
     n: int,
     omega: np.ndarray,
     topology: str = "predecessor",
-    L1_gain: float = 1.0,
-    L2_gain: float = 1.0,
+    L1_gain: float = OperatorSpec.gain,
+    L2_gain: float = OperatorSpec.gain,
     *,
     signal: str = "spacing_error_m",
     L1_topology: str | None = None,
     L2_topology: str | None = None,
-    lookahead: int = 2,
-    leader_weight: float = 1.0,
+    lookahead: int = ControllerSpec.lookahead,
+    leader_weight: float = ControllerSpec.leader_weight,
     edges: list | None = None,
     laplacians: tuple[np.ndarray, np.ndarray] | None = None,
     lag_s: np.ndarray | float = 0.0,
@@ -594,22 +599,20 @@ def peer_gamma(protocol: str, n: int, omega: np.ndarray, headway_s: float, lag_s
     return out
 
 
-def _peer_gamma_for_config(config: dict, omega: np.ndarray) -> np.ndarray | None:
-    ctl = config.get("controller", {})
-    protocol = {"cc-acc": "acc", "cc-ploeg-cacc": "ploeg-cacc"}.get(ctl.get("protocol"),
-                                                                    ctl.get("protocol"))
-    p = config.get("platoon", {})
-    n = p.get("size")
-    if protocol not in PEER_CLOSED_FORMS or not isinstance(n, int) or n < 3:
+def _peer_gamma_for_config(exp: Experiment, omega: np.ndarray) -> np.ndarray | None:
+    ctl = exp.controller
+    protocol = CC_PEER.get(ctl.protocol, ctl.protocol)
+    n = exp.platoon.size
+    if protocol not in PEER_CLOSED_FORMS or n < 3:
         return None
-    if [d for d in unmodelled_dynamics(config) if d != "actuator lag"]:
+    if [d for d in unmodelled_dynamics(exp) if d != "actuator lag"]:
         return None
-    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
-    head = np.atleast_1d(np.asarray(p.get("headway_s", 1.0), float))
+    lag = np.atleast_1d(np.asarray(exp.actuation.lag_s, float))
+    head = np.atleast_1d(np.asarray(exp.platoon.headway_s, float))
     if np.ptp(lag[1:] if lag.size > 1 else lag) > 0 or np.ptp(head[1:] if head.size > 1
                                                                else head) > 0:
         return None  # a heterogeneous string: no single closed form
-    lam = float(ctl.get("acc", {}).get("lambda_per_s", 0.1))
+    lam = (ctl.acc or ACCParams()).lambda_per_s
     return peer_gamma(protocol, n, omega, float(head[-1]), float(lag[-1]), lam)
 
 
@@ -617,100 +620,96 @@ def _peer_gamma_for_config(config: dict, omega: np.ndarray) -> np.ndarray | None
 PEER_CLOSED_FORMS = ("acc", "ploeg-cacc")
 
 
-def unmodelled_dynamics(config: dict) -> list[str]:
+def unmodelled_dynamics(config: Experiment | Mapping) -> list[str]:
     """What a run's loop has that the analytic double-integrator model leaves out (the
     analytic curve is withheld for such runs rather than drawn for another loop)."""
+    exp = as_experiment(config)
     out = []
-    ctl = config.get("controller", {})
-    if int(ctl.get("order", 2)) != 2:
-        out.append(f"controller.order = {ctl.get('order')}")
-    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
+    if exp.controller.order != 2:
+        out.append(f"controller.order = {exp.controller.order}")
+    lag = np.atleast_1d(np.asarray(exp.actuation.lag_s, float))
     if (lag > 0).any():
         out.append("actuator lag")
-    com = config.get("comms", {})
-    step = float(config.get("step_s", 0.0) or 0.0)
-    if com.get("enabled"):
-        if float(com.get("delay_s", 0.0)) > 0:
+    com = exp.comms
+    if com.enabled:
+        if com.delay_s > 0:
             out.append("V2V delay")
-        if float(com.get("beacon_interval_s") or step) > step + 1e-12:
+        if (com.beacon_interval_s or exp.step_s) > exp.step_s + 1e-12:
             out.append("V2V beacon hold")
-        if float(com.get("loss", 0.0)) > 0:
+        if com.loss > 0:
             out.append("V2V packet loss")
     return out
 
 
-def _follower_lags(config: dict, n: int) -> np.ndarray:
+def _follower_lags(exp: Experiment, n: int) -> np.ndarray:
     """``actuation.lag_s`` as one lag per vehicle (a number applies to every follower)."""
-    lag = np.atleast_1d(np.asarray(config.get("actuation", {}).get("lag_s", 0.0), float))
+    lag = np.atleast_1d(np.asarray(exp.actuation.lag_s, float))
     if lag.size == 1:
         return np.broadcast_to(lag, (n,))
     # a longer string (analytic_error_amplitudes) repeats the last follower's lag
     return np.r_[lag, np.full(max(n - lag.size, 0), lag[-1])][:n]
 
 
-def _lti_unmodelled(config: dict) -> list[str]:
+def _lti_unmodelled(exp: Experiment) -> list[str]:
     """:func:`unmodelled_dynamics` of a second-order paper law: its analytic model includes a
     first-order actuator lag (exactly: the law reads positions and speeds only)."""
-    order2 = int(config.get("controller", {}).get("order", 2)) == 2
-    modelled = ("actuator lag", "V2V delay") if order2 else ()
-    return [d for d in unmodelled_dynamics(config) if d not in modelled]
+    modelled = ("actuator lag", "V2V delay") if exp.controller.order == 2 else ()
+    return [d for d in unmodelled_dynamics(exp) if d not in modelled]
 
 
 def analytic_gamma_for_config(
-    config: dict, omega: np.ndarray, signal: str = "spacing_error_m"
+    config: Experiment | Mapping, omega: np.ndarray, signal: str = "spacing_error_m"
 ) -> np.ndarray | None:
-    """:func:`analytic_gamma` for a run's resolved configuration, or None if it is not LTI.
+    """:func:`analytic_gamma` for a run's experiment, or None if its loop is not LTI.
 
     The protocol is LTI when both ``[controller.L1]`` and ``[controller.L2]`` have
     ``kind = "linear"``; the topology and its parameters (``lookahead``, ``leader_weight``,
     ``edges``) and the operator gains come from ``[controller]``, ``n`` from
-    ``[platoon] size``.
+    ``[platoon] size``, the lags and the V2V link from ``[actuation]`` and ``[comms]``.
     """
-    ctl = config.get("controller", {})
-    l1, l2 = ctl.get("L1", {}), ctl.get("L2", {})
-    protocol = ctl.get("protocol")
-    if protocol in PEER_CLOSED_FORMS or protocol in ("cc-acc", "cc-ploeg-cacc"):
-        return _peer_gamma_for_config(config, omega)
-    if protocol not in LTI_PROTOCOLS or l1.get("kind", "linear") != "linear":
+    exp = as_experiment(config)
+    ctl = exp.controller
+    protocol = ctl.protocol
+    if protocol in PEER_CLOSED_FORMS or CC_PEER.get(protocol) in PEER_CLOSED_FORMS:
+        return _peer_gamma_for_config(exp, omega)
+    if protocol not in LTI_PROTOCOLS or ctl.L1.kind != "linear" or ctl.L2.kind != "linear":
         return None
-    if _lti_unmodelled(config):
+    if _lti_unmodelled(exp):
         return None
-    if l2.get("kind", "linear") != "linear":
-        return None
-    n = config.get("platoon", {}).get("size")
-    if not isinstance(n, int) or n < 3:
+    n = exp.platoon.size
+    if n < 3:
         return None
     try:
         return analytic_gamma(
             protocol,
             n,
             omega,
-            topology=ctl.get("topology", "predecessor"),
-            L1_gain=float(l1.get("gain", 1.0)),
-            L2_gain=float(l2.get("gain", 1.0)),
+            topology=ctl.topology,
+            L1_gain=ctl.L1.gain,
+            L2_gain=ctl.L2.gain,
             signal=signal,
-            lookahead=int(ctl.get("lookahead", 2)),
-            leader_weight=float(ctl.get("leader_weight", 1.0)),
-            edges=ctl.get("edges"),
-            lag_s=_follower_lags(config, n),
-            **_link_model(config),
+            lookahead=ctl.lookahead,
+            leader_weight=ctl.leader_weight,
+            edges=ctl.edges,
+            lag_s=_follower_lags(exp, n),
+            **_link_model(exp),
         )
     except (InputError, np.linalg.LinAlgError):
         return None
 
 
-def _link_model(config: dict) -> dict:
+def _link_model(exp: Experiment) -> dict:
     """``delay_s`` and ``radar`` of a run's V2V link for :func:`analytic_gamma`."""
-    com = config.get("comms", {})
-    if not com.get("enabled"):
+    if not exp.comms.enabled:
         return {}
-    return {"delay_s": float(com.get("delay_s", 0.0)), "radar": bool(com.get("radar", True))}
+    return {"delay_s": float(exp.comms.delay_s), "radar": bool(exp.comms.radar)}
 
 
-def sup_gamma_for_config(config: dict, omega: np.ndarray | None = None) -> SupGamma | None:
-    r""":math:`\sup_{\omega,i}|\Gamma_i(j\omega)|` of a run's configuration on a grid, or None.
+def sup_gamma_for_config(config: Experiment | Mapping, omega: np.ndarray | None = None
+                         ) -> SupGamma | None:
+    r""":math:`\sup_{\omega,i}|\Gamma_i(j\omega)|` of a run's experiment on a grid, or None.
 
-    ``omega`` defaults to ``logspace(-3, 2, 4000)`` rad/s; None when the configuration is not LTI
+    ``omega`` defaults to ``logspace(-3, 2, 4000)`` rad/s; None when the loop is not LTI
     (see :func:`analytic_gamma_for_config`).
     """
     grid = np.logspace(-3, 2, 4000) if omega is None else np.asarray(omega, dtype=float)
@@ -734,7 +733,7 @@ NOT_LTI_KINDS = {
 
 
 def analytic_withheld(
-    config: dict,
+    config: Experiment | Mapping,
     *,
     saturated_time_share: float | None = None,
     cut_ins: int = 0,
@@ -743,8 +742,8 @@ def analytic_withheld(
 
     Parameters
     ----------
-    config : dict
-        The run's resolved configuration.
+    config : Experiment
+        The run's experiment (a dict is read as an experiment file).
     saturated_time_share : float, optional
         Share of logged instants with a follower's command clipped (``metrics.json``
         ``comfort``); actuator saturation that acted makes the loop nonlinear.
@@ -757,20 +756,20 @@ def analytic_withheld(
         Empty when the analytic model is the loop's own (linear, time invariant, with every
         dynamic it has modelled); otherwise one reason per missing piece, for the report.
     """
-    ctl = config.get("controller", {})
-    protocol = ctl.get("protocol")
+    exp = as_experiment(config)
+    ctl = exp.controller
+    protocol = ctl.protocol
     out: list[str] = []
-    n = config.get("platoon", {}).get("size")
-    if not isinstance(n, int) or n < 3:
+    if exp.platoon.size < 3:
         out.append("fewer than 3 vehicles (no error ratio)")
     if protocol in PEER_CLOSED_FORMS:
-        out += [d for d in unmodelled_dynamics(config) if d != "actuator lag"]
+        out += [d for d in unmodelled_dynamics(exp) if d != "actuator lag"]
     elif protocol in LTI_PROTOCOLS:
         for label in ("L1", "L2"):
-            kind = ctl.get(label, {}).get("kind", "linear")
+            kind = getattr(ctl, label).kind
             if kind != "linear":
                 out.append(f"controller.{label} is {NOT_LTI_KINDS.get(kind, kind)}")
-        out += _lti_unmodelled(config)
+        out += _lti_unmodelled(exp)
     else:
         out.append(f"protocol {protocol!r} has no analytic model here")
     if saturated_time_share:
@@ -787,7 +786,8 @@ ANALYTIC_GROWTH_FOLLOWERS = 200
 ANALYTIC_GROWTH_OMEGA = np.logspace(-3, 1.5, 300)
 
 
-def analytic_error_amplitudes(config: dict, followers: int) -> tuple[np.ndarray, str] | None:
+def analytic_error_amplitudes(config: Experiment | Mapping, followers: int
+                              ) -> tuple[np.ndarray, str] | None:
     r"""Peak spacing errors along a string of ``followers`` by the analytic model, relative
     to the first follower's.
 
@@ -803,17 +803,17 @@ def analytic_error_amplitudes(config: dict, followers: int) -> tuple[np.ndarray,
         ``a_1 .. a_followers`` (``a_1 = 1``) and the basis in words; None when the
         configuration has no analytic model (:func:`analytic_withheld`).
     """
-    cfg = dict(config)
-    cfg["platoon"] = {**config.get("platoon", {}), "size": int(followers) + 1}
-    leader = config.get("leader", {})
-    if leader.get("profile") == "sinusoid" and leader.get("frequency_hz"):
-        w0 = 2 * np.pi * float(leader["frequency_hz"])
-        omega = np.array([w0])
-        basis = f"|E_i/E_1| at the leader's {float(leader['frequency_hz']):.4g} Hz"
+    exp = as_experiment(config)
+    longer = dataclasses.replace(exp, platoon=dataclasses.replace(
+        exp.platoon, size=int(followers) + 1, ids=None))
+    leader = exp.leader
+    if leader.profile == "sinusoid" and leader.frequency_hz:
+        omega = np.array([2 * np.pi * float(leader.frequency_hz)])
+        basis = f"|E_i/E_1| at the leader's {float(leader.frequency_hz):.4g} Hz"
     else:
         omega = ANALYTIC_GROWTH_OMEGA
         basis = "sup over frequency of |E_i/E_1|"
-    gamma = analytic_gamma_for_config(cfg, omega)
+    gamma = analytic_gamma_for_config(longer, omega)
     if gamma is None:
         return None
     with np.errstate(over="ignore", invalid="ignore"):

@@ -42,12 +42,14 @@ deciding the class.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import scipy.stats
 
-from platoon.analysis.load import _get
+from platoon.analysis.load import as_experiment
+from platoon.config import Experiment
 from platoon.errors import InputError
 
 #: Default relative tolerance of the strict string-stability verdicts.
@@ -196,8 +198,8 @@ def undecided_reason(peaks: np.ndarray, growth: dict[str, Any], *,
     return None
 
 
-def analytic_growth(config: dict, withheld: list[str], *, tol: float = DEFAULT_TOL
-                    ) -> dict[str, Any] | None:
+def analytic_growth(config: Experiment | Mapping, withheld: list[str], *,
+                    tol: float = DEFAULT_TOL) -> dict[str, Any] | None:
     """Growth class from the analytic string transfer functions, when they are the loop's.
 
     The amplitudes :math:`a_i` of
@@ -216,14 +218,15 @@ def analytic_growth(config: dict, withheld: list[str], *, tol: float = DEFAULT_T
     """
     from platoon.analysis import frequency as fq
 
-    n = config.get("platoon", {}).get("size")
-    if withheld or not isinstance(n, int) or n < 3:
+    exp = as_experiment(config)
+    n = exp.platoon.size
+    if withheld or n < 3:
         return None
     longest = max(fq.ANALYTIC_GROWTH_FOLLOWERS, n - 1)
-    if _get(config, "controller", "topology") == "custom":
+    if exp.controller.topology == "custom":
         longest = n - 1  # explicit edges describe this platoon only: no longer string
     try:
-        got = fq.analytic_error_amplitudes(config, longest)
+        got = fq.analytic_error_amplitudes(exp, longest)
     except (InputError, np.linalg.LinAlgError):
         return None
     if got is None:

@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from platoon import rundir as rd
+from platoon.config import Experiment
 from platoon.errors import InputError
 from platoon.rundir import EVENT_COLUMNS
 
@@ -59,6 +59,12 @@ class Run:
     def label(self) -> str:
         """The experiment ``name`` from the config, else the directory name."""
         return str(self.config.get("name") or self.path.name)
+
+    @cached_property
+    def experiment(self) -> Experiment:
+        """The typed experiment of ``config.toml`` (refused with the file named when this
+        version cannot read it)."""
+        return as_experiment(self.config, file=str(self.path / rd.CONFIG))
 
     @property
     def trajectories_path(self) -> Path:
@@ -253,10 +259,19 @@ def load_run(run_dir: str | Path) -> Run:
     return Run(path, config, events, metrics)
 
 
-def _get(config: dict, *keys: str, default: Any = None) -> Any:
-    node: Any = config
-    for k in keys:
-        if not isinstance(node, dict) or k not in node:
-            return default
-        node = node[k]
-    return node
+def as_experiment(config: Experiment | Mapping, *, size: int | None = None,
+                  file: str = "<config>") -> Experiment:
+    """The typed experiment of a run: ``config`` itself, or a parsed ``config.toml`` (or any
+    experiment table) validated and resolved by :func:`platoon.config.experiment_from_dict`,
+    the one place defaults live.
+
+    ``size``: the platoon size the data show, used when the table does not name one.
+    """
+    from platoon.config import experiment_from_dict
+
+    if isinstance(config, Experiment):
+        return config
+    data = dict(config)
+    if size is not None and "size" not in (data.get("platoon") or {}):
+        data["platoon"] = {**(data.get("platoon") or {}), "size": int(size)}
+    return experiment_from_dict(data, file=file)

@@ -43,7 +43,8 @@ from platoon.analysis.growth import (
     growth_label,
     undecided_reason,
 )
-from platoon.analysis.load import REQUIRED_COLUMNS, Run, _get, _unreadable, load_run
+from platoon.analysis.load import REQUIRED_COLUMNS, Run, _unreadable, as_experiment, load_run
+from platoon.config import Experiment
 from platoon.errors import InputError
 
 #: Share of the (kept) record at its end in which a follower's error still growing marks the
@@ -328,25 +329,22 @@ def _verdict(ratios: list[float | None], tol: float) -> bool | None:
     return all(r is None or r <= 1 + tol for r in pairs)
 
 
-def resolve_discard(config: dict, discard_s: float | None) -> float:
-    """The start-up window: ``discard_s`` when given, else ``[output] discard_s``, else 0."""
-    if discard_s is None:
-        discard_s = _get(config, "output", "discard_s", default=0.0) or 0.0
-    return float(discard_s)
+def resolve_discard(exp: Experiment, discard_s: float | None) -> float:
+    """The start-up window: ``discard_s`` when given, else ``[output] discard_s``."""
+    return float(exp.output.discard_s if discard_s is None else discard_s)
 
 
-def starts_off_equilibrium(config: dict) -> bool:
+def starts_off_equilibrium(exp: Experiment) -> bool:
     """Whether the configured initial state is away from the formation at one speed: then the
     errors start with a transient that no leader input caused, which the strict Lp
     definition (zero initial conditions) does not judge."""
-    ini = config.get("initial") or {}
-    err = np.atleast_1d(np.asarray(ini.get("spacing_error_m", 0.0) or 0.0, dtype=float))
+    ini = exp.initial
+    err = np.atleast_1d(np.asarray(ini.spacing_error_m, dtype=float))
     if np.any(np.abs(err) > 0):
         return True
-    speeds = ini.get("speeds_mps")
-    if speeds is not None and np.ptp(np.asarray(speeds, dtype=float)) > 0:
+    if ini.speeds_mps is not None and np.ptp(np.asarray(ini.speeds_mps, dtype=float)) > 0:
         return True
-    return ini.get("positions_m") is not None
+    return ini.positions_m is not None
 
 
 def window_text(discard_s: float, off_equilibrium: bool) -> str:
@@ -360,11 +358,11 @@ def window_text(discard_s: float, off_equilibrium: bool) -> str:
     return "strict verdicts over the whole run (it starts in formation)"
 
 
-def _analytic_withheld(config: dict, comfort: Comfort, safety: Safety) -> list[str]:
+def _analytic_withheld(exp: Experiment, comfort: Comfort, safety: Safety) -> list[str]:
     """:func:`platoon.analysis.frequency.analytic_withheld` with what the run itself showed."""
     from platoon.analysis.frequency import analytic_withheld
 
-    return analytic_withheld(config, saturated_time_share=comfort.saturated_time_share,
+    return analytic_withheld(exp, saturated_time_share=comfort.saturated_time_share,
                              cut_ins=int(safety.events_by_kind.get("cut-in", 0)))
 
 
@@ -385,7 +383,8 @@ def _assemble(
     *,
     n: int,
     duration_s: float,
-    config: dict,
+    exp: Experiment,
+    status: str | None,
     tol: float,
     floor_m: float,
     discard_s: float,
@@ -453,8 +452,8 @@ def _assemble(
         growth["class"] = "indeterminate"
     # Where the loop is LTI the analytic string transfer functions decide the class (the
     # empirical one is kept beside it); otherwise say why they do not apply.
-    withheld = _analytic_withheld(config, comfort, safety)
-    ana = analytic_growth(config, withheld, tol=tol)
+    withheld = _analytic_withheld(exp, comfort, safety)
+    ana = analytic_growth(exp, withheld, tol=tol)
     growth["analytic"] = ana
     growth["analytic_withheld"] = withheld
     growth["basis"] = "empirical" if ana is None else "analytic"
@@ -467,14 +466,13 @@ def _assemble(
         if m >= 2 and np.isfinite(peaks[[0, -1]]).all()
         else None
     )
-    status = config.get("status", _get(config, "run", "status"))
-    off = starts_off_equilibrium(config)
+    off = starts_off_equilibrium(exp)
     return Metrics(
-        name=config.get("name"),
-        plant=config.get("plant"),
-        protocol=_get(config, "controller", "protocol"),
-        topology=_get(config, "controller", "topology"),
-        leader_profile=_get(config, "leader", "profile"),
+        name=exp.name,
+        plant=exp.plant,
+        protocol=exp.controller.protocol,
+        topology=exp.controller.topology,
+        leader_profile=exp.leader.profile,
         n_vehicles=n,
         duration_s=duration_s,
         status=status,
@@ -691,11 +689,12 @@ class _Reducer:
 def reduce_run(
     chunks: Iterable[pd.DataFrame],
     n: int,
-    config: dict,
+    config: Experiment | Mapping,
     events: pd.DataFrame | None = None,
     *,
     t_range: tuple[float, float],
     columns: Iterable[str],
+    status: str | None = None,
     tol: float = DEFAULT_TOL,
     floor_m: float = DEFAULT_FLOOR_M,
     discard_s: float | None = None,
@@ -722,8 +721,9 @@ def reduce_run(
         Trajectory rows, time-major: each chunk holds whole steps of all ``n`` vehicles.
     n : int
         Vehicles (leader included).
-    config : dict
-        The resolved configuration (``name``, ``plant``, ``[controller]``... are echoed).
+    config : Experiment
+        The run's experiment (``name``, ``plant``, ``[controller]``... are echoed; the
+        analytic growth class comes from its loop); a parsed ``config.toml`` is read as one.
     events : DataFrame, optional
         ``events.csv`` rows; collisions, teleports and cut-ins are counted from them.
     t_range : (float, float)
@@ -735,8 +735,11 @@ def reduce_run(
         measurable (``floor_m * sqrt(T)`` for L2).
     discard_s : float, optional
         Start-up time excluded from the norms and verdicts; default ``[output] discard_s``.
+    status : str, optional
+        The run's status, echoed (the runner sets it).
     """
-    discard_s = resolve_discard(config, discard_s)
+    exp = as_experiment(config, size=n)
+    discard_s = resolve_discard(exp, discard_s)
     if n < 2:
         raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
     acc = _Reducer(n, discard_s, _end_split(*t_range, discard_s))
@@ -746,8 +749,8 @@ def reduce_run(
         raise InputError("no rows", field="trajectories")
     return _assemble(
         acc.norms(), acc.safety(events), acc.comfort("saturated" in set(columns)),
-        acc.energies(), n=n, duration_s=acc.t_end - acc.t_start, config=config, tol=tol,
-        floor_m=floor_m, discard_s=discard_s,
+        acc.energies(), n=n, duration_s=acc.t_end - acc.t_start, exp=exp, status=status,
+        tol=tol, floor_m=floor_m, discard_s=discard_s,
     )
 
 
@@ -772,12 +775,13 @@ def _whole_steps(trajectories: pd.DataFrame) -> tuple[pd.DataFrame, int]:
 
 def run_metrics(
     trajectories: pd.DataFrame,
-    config: dict,
+    config: Experiment | Mapping,
     events: pd.DataFrame | None = None,
     *,
     tol: float = DEFAULT_TOL,
     floor_m: float = DEFAULT_FLOOR_M,
     discard_s: float | None = None,
+    status: str | None = None,
 ) -> Metrics:
     """The run record (:func:`reduce_run`) of trajectories held in memory.
 
@@ -785,8 +789,8 @@ def run_metrics(
     ----------
     trajectories : DataFrame
         Long-format trajectories (SPEC data contract), any row order.
-    config, events, tol, floor_m, discard_s
-        As for :func:`reduce_run`.
+    config, events, tol, floor_m, discard_s, status
+        As for :func:`reduce_run` (the platoon size is the data's when ``config`` names none).
     """
     missing = [c for c in REQUIRED_COLUMNS if c not in trajectories.columns]
     if missing:
@@ -797,12 +801,13 @@ def run_metrics(
     steps, n = _whole_steps(trajectories)
     t = steps["time_s"].to_numpy(dtype=float)
     return reduce_run([steps], n, config, events, t_range=(float(t.min()), float(t.max())),
-                      columns=steps.columns, tol=tol, floor_m=floor_m, discard_s=discard_s)
+                      columns=steps.columns, tol=tol, floor_m=floor_m, discard_s=discard_s,
+                      status=status)
 
 
 def run_metrics_from_parquet(
     path: str | Path,
-    config: dict,
+    config: Experiment | Mapping,
     events: pd.DataFrame | None = None,
     *,
     tol: float = DEFAULT_TOL,
@@ -827,7 +832,11 @@ def run_metrics_from_parquet(
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:
         raise InputError(f"trajectories miss column(s) {', '.join(missing)}", file=str(path))
-    n = int(_get(config, "platoon", "size", default=0) or 0)
+    if not isinstance(config, Experiment) and "size" not in (config.get("platoon") or {}):
+        raise InputError("the configuration names no platoon size: load the trajectories and "
+                         "use run_metrics", field="platoon.size")
+    exp = as_experiment(config)
+    n = exp.platoon.size
     if n < 2:
         raise InputError(f"the run has {n} vehicle(s); at least 2 are needed", field="vehicle")
     wanted = [c for c in (*REQUIRED_COLUMNS, *_OPTIONAL) if c in names]
@@ -846,7 +855,7 @@ def run_metrics_from_parquet(
             except (OSError, pa.ArrowException) as exc:
                 raise _unreadable(Path(path), exc) from None
 
-    return reduce_run(groups(), n, config, events,
+    return reduce_run(groups(), n, exp, events,
                       t_range=(float(first[0].as_py()), float(last[len(last) - 1].as_py())),
                       columns=names, tol=tol, floor_m=floor_m, discard_s=discard_s)
 
@@ -871,14 +880,14 @@ def load_metrics(run_dir: str | Path | Run) -> Metrics:
         except StaleMetrics:
             pass
     try:
-        fresh = run_metrics_from_parquet(run.trajectories_path, run.config, run.events)
-    except InputError:  # not the runner's layout, or no platoon size in the config
-        fresh = run_metrics(run.trajectories, run.config, run.events)
+        fresh = run_metrics_from_parquet(run.trajectories_path, run.experiment, run.events)
+    except InputError:  # not the runner's layout
+        fresh = run_metrics(run.trajectories, run.experiment, run.events)
     kept = {k: run.metrics[k] for k in ("status", "wall_time_s", "platoon_version",
                                         "sumo_version", "comms", "diverged")
             if run.metrics and run.metrics.get(k) is not None}
     fresh = fresh.with_run(**kept)
-    return fresh.with_run(outcome=run_outcome(fresh, run.config, run.events))
+    return fresh.with_run(outcome=run_outcome(fresh, run.experiment, run.events))
 
 
 def read_metrics_json(path: str | Path) -> Metrics:

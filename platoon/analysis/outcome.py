@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import pandas as pd
 
-from platoon.analysis.load import _get
+from platoon.analysis.load import as_experiment
+from platoon.config import Experiment
 
 #: Event kinds that say why a run ended early, per status.
 _ENDING_EVENTS = {
@@ -18,16 +20,17 @@ _ENDING_EVENTS = {
 }
 
 
-def run_outcome(metrics: dict[str, Any], config: dict, events: pd.DataFrame | None = None
-                ) -> dict[str, Any]:
+def run_outcome(metrics: Mapping[str, Any], config: Experiment | Mapping,
+                events: pd.DataFrame | None = None) -> dict[str, Any]:
     """What ended the run and when, said before any string-stability verdict.
 
     Parameters
     ----------
     metrics : dict
         The run's metrics (``status`` and the recorded ``duration_s``).
-    config : dict
-        The run's ``config.toml`` (the planned ``duration_s`` and ``step_s``).
+    config : Experiment
+        The run's experiment (the planned ``duration_s``, ``step_s``, ``log_every``); a
+        parsed ``config.toml`` is read as one.
     events : DataFrame, optional
         ``events.csv``; the first event of the kind that ended the run gives its time and
         who was involved.
@@ -41,9 +44,10 @@ def run_outcome(metrics: dict[str, Any], config: dict, events: pd.DataFrame | No
         ``text``, one sentence.
     """
     status = str(metrics.get("status") or "ok")
-    horizon = config.get("duration_s")
-    step = float(config.get("step_s") or 0.0)
-    every = int(_get(config, "output", "log_every") or 1)
+    exp = as_experiment(config)
+    horizon = float(exp.duration_s)
+    step = float(exp.step_s)
+    every = int(exp.output.log_every)
     ended = float(metrics.get("duration_s") or 0.0) + step * every  # last logged step + 1
     who = ""
     kind = None

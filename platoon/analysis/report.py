@@ -268,7 +268,7 @@ def _gamma_withheld(view: _View) -> list[str]:
         return list(g["analytic_withheld"])
     comfort = view.metrics.get("comfort", {})
     kinds = view.metrics.get("safety", {}).get("events_by_kind") or {}
-    return analytic_withheld(view.run.config,
+    return analytic_withheld(view.run.experiment,
                              saturated_time_share=comfort.get("saturated_time_share"),
                              cut_ins=int(kinds.get("cut-in", 0)))
 
@@ -289,7 +289,7 @@ def _plot_gamma(view: _View, ax: Axes) -> str:
     fmax = float(emp["frequency_hz"].max()) if len(emp) else 1.0
     omega = 2 * np.pi * np.logspace(np.log10(fmax) - 3, np.log10(fmax), 400)
     withheld = _gamma_withheld(view)
-    ana = None if withheld else analytic_gamma_for_config(view.run.config, omega)
+    ana = None if withheld else analytic_gamma_for_config(view.run.experiment, omega)
     if ana is None and not withheld:
         withheld = ["no analytic model for this configuration"]
     for k, v in enumerate(vehicles):
@@ -400,7 +400,7 @@ def _events_section(run: Run) -> list[str]:
     if not len(shown):
         return []
     out = ["<h2>Events</h2>"]
-    windows = cut_in_windows(ev, float(run.config.get("duration_s", 0.0)))
+    windows = cut_in_windows(ev, float(run.experiment.duration_s))
     if windows:
         members = sorted({w[0] for w in windows})
         out.append(
@@ -436,7 +436,7 @@ def _comms_section(metrics: dict[str, Any]) -> list[str]:
 def _summary(label: str, run: Run, metrics: dict[str, Any]) -> dict[str, Any]:
     """The table row of a run: :func:`summary_row` plus the analytic sup |Gamma| when LTI."""
     withheld = metrics["string_stability"]["growth"].get("analytic_withheld")
-    sup = None if withheld else sup_gamma_for_config(run.config)
+    sup = None if withheld else sup_gamma_for_config(run.experiment)
     return {
         "run": label,
         **summary_row(metrics),

@@ -62,6 +62,9 @@ def multisine(bins: list[int], base_hz: float, amp_mps: float, seed: int = 0):
         a = (amp_mps * w * np.cos(arg)).sum(axis=1)
         return x, v, a
 
+    leader.frequencies_hz = base_hz * np.asarray(bins, dtype=float)  # for config.toml
+    leader.amplitude_mps = amp_mps
+
     return leader
 
 
@@ -93,6 +96,19 @@ def write_toml(path: Path, cfg: dict) -> None:
 
     emit(cfg, "")
     path.write_text("\n".join(lines) + "\n")
+
+
+def _leader_table(leader) -> dict:
+    """What config.toml says of the synthetic leader: a sinusoid at its frequency; a
+    multisine (or an acceleration input) as a chirp over its band, so the analytic model
+    judges it by the worst case over frequency, as for any leader without one frequency."""
+    f = getattr(leader, "frequencies_hz", None)
+    if f is not None and f.size == 1:
+        return {"profile": "sinusoid", "speed_mps": SPEED_MPS,
+                "frequency_hz": float(f[0]), "amplitude_mps": float(leader.amplitude_mps)}
+    lo, hi = (float(f.min()), float(f.max())) if f is not None else (0.01, 1.0)
+    return {"profile": "chirp", "speed_mps": SPEED_MPS, "frequency_hz": lo,
+            "frequency_end_hz": hi if hi > lo else 2 * lo}
 
 
 def simulate(
@@ -180,7 +196,7 @@ def simulate(
             "accel_max_mps2": [10.0] * n,
             "decel_max_mps2": [10.0] * n,
         },
-        "leader": {"profile": "sinusoid", "speed_mps": SPEED_MPS},
+        "leader": _leader_table(leader if leader_accel is None else None),
         "controller": {
             "protocol": protocol,
             "topology": topology,

@@ -137,7 +137,7 @@ def test_analytic_gamma_for_config():
         analytic_gamma("conventional", 5, OMEGA, "leader-predecessor", 0.5, 1.5, leader_weight=2.0),
         equal_nan=True,
     )
-    cfg["controller"]["L2"]["kind"] = "saturated"
+    cfg["controller"]["L2"].update(kind="saturated", limit=1.0)
     assert analytic_gamma_for_config(cfg, OMEGA) is None
 
 

@@ -45,7 +45,10 @@ def synthetic(errors: np.ndarray, t: np.ndarray, **extra) -> pd.DataFrame:
 
 T = np.arange(0.0, 200.0 + 1e-9, 0.05)
 SIN = np.sin(2 * np.pi * 0.1 * T)  # 20 whole periods
-CONFIG = {"name": "synthetic", "controller": {"protocol": "conventional"}}
+# synthetic errors come from no loop: a saturated operator keeps the analytic model out, so
+# the class under test is the empirical one
+CONFIG = {"name": "synthetic", "controller": {"protocol": "conventional",
+                                             "L1": {"kind": "saturated", "limit": 1e3}}}
 
 
 def metrics_of(errors, **kw):
@@ -154,7 +157,7 @@ def test_safety_comfort_energy_and_status():
             "detail": ["", ""],
         }
     )
-    m = run_metrics(traj, {**CONFIG, "status": "collision"}, events)
+    m = run_metrics(traj, CONFIG, events, status="collision")
     json.dumps(m.to_dict(), allow_nan=False)
     s = m["safety"]
     assert s["min_gap_m"] == pytest.approx(SPACING_M - 8.0, abs=1e-9)
@@ -171,7 +174,7 @@ def test_safety_comfort_energy_and_status():
     assert c["max_abs_command_mps2"] == pytest.approx(expected, rel=1e-12)
     # the leader's command is not a follower's comfort figure
     traj.loc[traj.vehicle == 0, "command_mps2"] = 10 * expected
-    m2 = run_metrics(traj, {**CONFIG, "status": "collision"}, events)
+    m2 = run_metrics(traj, CONFIG, events, status="collision")
     assert m2["comfort"]["max_abs_command_mps2"] == pytest.approx(expected, rel=1e-12)
     e = m["energy"]
     assert e["fuel_total_mg"] == pytest.approx(100.0 * 200 * (n_f + 1), rel=1e-9)
@@ -230,8 +233,12 @@ def test_compositional_at_low_frequency_grows_linearly(protocol, sim, lti):
     for k, v in enumerate(ss["per_vehicle"][1:], start=2):
         # E_i = i s^2 (s+1)^-(i+1) X_0  =>  |E_i / E_{i-1}| = i/(i-1) / |1 + j w|
         assert v["ratio_linf"] == pytest.approx(k / (k - 1) / abs(1 + 1j * w0), rel=3e-3)
-    assert ss["growth"]["class"] == "polynomial"
-    assert ss["growth"]["exponent"] == pytest.approx(1.0, abs=0.05)
+    # over the 7 followers the peaks grow like i; the analytic amplitudes at w0 keep growing
+    # over a long string (|1 + j w0|^-i decays only from i ~ 1/w0 on)
+    emp = ss["growth"]["empirical"]
+    assert emp["class"] == "polynomial"
+    assert emp["exponent"] == pytest.approx(1.0, abs=0.05)
+    assert ss["growth"]["class"] == "polynomial" and ss["growth"]["basis"] == "analytic"
     assert ss["strict_l2"] is False and ss["strict_linf"] is False
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 import sys
 import types
 from html.parser import HTMLParser
@@ -84,7 +85,9 @@ def comparison(tmp_path_factory, lti):
             base / "runs" / p,
             protocol=p,
             n=6,
-            leader=lti.sinusoid(0.3, 1.0),
+            # two tones: config.toml describes the leader as a band (a chirp), so the
+            # analytic class is the worst case over frequency, as for any broadband leader
+            leader=lti.multisine([1, 2], 0.3 / (2 * math.pi), 0.5),
             duration_s=120.0,
             name="scenario",
         )

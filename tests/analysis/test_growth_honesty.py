@@ -110,7 +110,8 @@ def test_a_step_leader_is_judged_on_the_worst_case_over_frequency():
 @pytest.mark.parametrize(("change", "reason"), [
     ({"controller": {"L1": {"kind": "saturated", "limit": 1.0}}}, "L1 is saturated"),
     ({"controller": {"L2": {"kind": "time-varying"}}}, "time-varying graph"),
-    ({"controller": {"order": 3}, "actuation": {"lag_s": 0.5}}, "controller.order = 3"),
+    ({"controller": {"order": 3, "L3": {"kind": "linear"}}, "actuation": {"lag_s": 0.5}},
+     "controller.order = 3"),
     ({"comms": {"enabled": True, "delay_s": 0.1, "beacon_interval_s": 0.2}}, "beacon hold"),
     ({"comms": {"enabled": True, "loss": 0.1, "beacon_interval_s": 0.05}}, "loss"),
 ])
