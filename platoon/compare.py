@@ -13,7 +13,7 @@ from platoon.runner import simulate, with_protocol
 def compare(
     experiment: str | Path,
     protocols: list[str],
-    out: Path | None = None,
+    out: str | Path | None = None,
     *,
     overrides: dict | None = None,
     overwrite: bool = False,
@@ -43,7 +43,7 @@ def compare(
     if len(set(protocols)) != len(protocols):
         raise InputError(f"{','.join(protocols)} names a protocol twice", field="--controllers")
     exp = load_experiment(experiment, overrides)
-    out = output_dir(out, f"{exp.name}-compare", overwrite)
+    out = output_dir(None if out is None else Path(out), f"{exp.name}-compare", overwrite)
     variants = [with_protocol(exp, p, str(experiment)) for p in protocols]
     for variant in variants:
         check_run(variant, str(experiment), allow_large=allow_large)
