@@ -570,7 +570,7 @@ def empirical_gamma(
 
 
 def peer_gamma(protocol: str, n: int, omega: np.ndarray, headway_s: float, lag_s: float = 0.0,
-               lambda_per_s: float = 0.1) -> np.ndarray:
+               lambda_per_s: float = ACCParams.lambda_per_s) -> np.ndarray:
     r"""Known string transfer functions of the time-headway peers, at :math:`s = j\omega`.
 
     ``acc`` (Rajamani's constant-time-gap ACC, eq. 6.18, on vehicles with a first-order lag
