@@ -257,29 +257,7 @@ class Metrics(Mapping):
 
     def summary_row(self) -> dict[str, Any]:
         """One flat row of headline figures (the comparison table's columns)."""
-        ss, sa, co, en = self.string_stability, self.safety, self.comfort, self.energy
-        g = ss.growth
-        return {
-            "protocol": self.protocol,
-            "topology": self.topology,
-            "status": self.status,
-            "head_to_tail_l2": ss.head_to_tail_ratio_l2,
-            "head_to_tail_linf": ss.head_to_tail_ratio_linf,
-            "growth": g.get("label") or growth_label(g),
-            "growth_class": g["class"],
-            "max_peak_error_m": ss.max_peak_abs_error_m,
-            "strict_l2": ss.strict_l2,
-            "strict_linf": ss.strict_linf,
-            "min_gap_m": sa.min_gap_m,
-            "min_ttc_s": sa.min_ttc_s,
-            "collisions": sa.collisions,
-            "overlap_steps": sa.overlap_steps,
-            "max_abs_command_mps2": co.max_abs_command_mps2,
-            "saturated_time_share": co.saturated_time_share,
-            "rms_jerk_mps3": co.rms_jerk_mps3,
-            "fuel_total_mg": en.fuel_total_mg,
-            "co2_total_mg": en.co2_total_mg,
-        }
+        return summary_row(self)
 
     # ------------------------------------------------------------ the metrics.json view
 
@@ -910,10 +888,7 @@ def per_vehicle_table(metrics: Mapping[str, Any]) -> pd.DataFrame:
 
 
 def summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """One flat row of headline figures (:meth:`Metrics.summary_row`) of a record or of its
-    JSON layout (a run of an older schema)."""
-    if isinstance(metrics, Metrics):
-        return metrics.summary_row()
+    """One flat row of headline figures of a record (or of its ``metrics.json`` layout)."""
     ss = metrics["string_stability"]
     g = ss["growth"]
     sa, co, en = metrics["safety"], metrics["comfort"], metrics["energy"]
