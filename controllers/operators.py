@@ -251,9 +251,34 @@ class Linear(Operator):
         super().__init__(graph, label)
         self.gain = _positive(gain, graph.n, self.label, "gain")
 
+    @property
+    def gain(self) -> float | FloatArray:
+        """``k`` (a scalar or ``(N,)`` array)."""
+        return self._gain
+
+    @gain.setter
+    def gain(self, value: float | FloatArray) -> None:
+        self._gain = value
+        # a unit scalar gain multiplies by 1.0, an exact no-op: skipped (one array operation
+        # less per evaluation, ~0.5 us at small N)
+        self._unit = isinstance(value, float) and value == 1.0
+
     def value(self, z: ArrayLike, t: float, nbr: ArrayLike | None = None) -> FloatArray:
         z = _as_signal(z, self.n, self.label)
-        return self.gain * _laplacian_apply(self.graph, z, nbr, self.label)
+        lz = _laplacian_apply(self.graph, z, nbr, self.label)
+        return lz if self._unit else self._gain * lz
+
+    def rate(
+        self,
+        z: ArrayLike,
+        zdot: ArrayLike,
+        t: float,
+        nbr: ArrayLike | None = None,
+        nbr_dot: ArrayLike | None = None,
+    ) -> FloatArray:
+        """``d/dt k L z = k L zdot``: :meth:`value` of ``zdot`` (the same numbers as
+        :meth:`derivative` of order 1, without its generic bookkeeping)."""
+        return self.value(zdot, t, nbr_dot)
 
     def derivative(
         self,
@@ -264,7 +289,8 @@ class Linear(Operator):
     ) -> FloatArray:
         order = _check_order(order, zs, self.label)
         z = _as_signal(zs[order], self.n, self.label)
-        return self.gain * _laplacian_apply(self.graph, z, _nbr_at(nbrs, order), self.label)
+        lz = _laplacian_apply(self.graph, z, _nbr_at(nbrs, order), self.label)
+        return lz if self._unit else self._gain * lz
 
     def __repr__(self) -> str:
         return f"Linear({self.graph.name}, gain={self.gain})"

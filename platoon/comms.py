@@ -286,7 +286,8 @@ class CutIns:
     def update(self, extra: dict[str, np.ndarray]) -> None:
         """Read the plant's radar (``cut_in``, ``radar_gap_m``, ``radar_speed_mps``)."""
         cut = extra.get("cut_in")
-        if cut is None or not cut.any():
+        # every step: np.count_nonzero costs 0.2 us on a small flag array, ndarray.any 0.7-0.9
+        if cut is None or not np.count_nonzero(cut):
             if self.active:
                 self.active, self.cut = False, np.zeros_like(self.cut)
                 self._edges.clear()

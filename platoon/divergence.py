@@ -6,12 +6,14 @@ metrics would carry ``Infinity`` or errors of 1e10 m judged "bounded".  The runn
 :func:`divergence` once per step; the first step it names ends the run with
 ``status = "diverged"`` and a ``diverged`` event.
 
-Cost, measured on the 2-core VM: about 9 us per step whatever N up to 1000 (a fast path of
-three reductions), i.e. 0.09 us per vehicle-step at N = 100, ~3 % of the platoon step.
+Cost, measured on the 2-core VM: about 3 us per step at N = 10 and 100 (a fast path of
+seven bare ufunc reductions, :func:`_sane`; it was 9-16 us with ``np.abs(...).max()`` and
+the runner's per-step imports).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +55,33 @@ def _first_bad(name: str, values: np.ndarray, limit: float, unit: str) -> tuple[
     return None
 
 
+_NO_COMMAND = np.zeros(0)
+_add, _max, _min, _fmax, _fmin = (np.add.reduce, np.maximum.reduce, np.minimum.reduce,
+                                  np.fmax.reduce, np.fmin.reduce)
+
+
+def _sane(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
+          spacing_error_m: np.ndarray | None) -> bool:
+    """The fast path of every step: True only when :func:`divergence` finds nothing.
+
+    ``|s|.max() <= limit`` is computed as ``s.max() <= limit and s.min() >= -limit`` (a NaN
+    makes either compare False, as it makes the absolute maximum NaN), with the ufuncs'
+    ``reduce`` called directly: no temporary ``abs`` arrays and no ``ndarray.max`` wrapper.
+    Measured at N = 10 on the 2-core VM: 2.5 us against 9-12 us for the earlier
+    ``np.abs(...).max()`` form; the slow path still decides whenever this says False.
+    """
+    if not (math.isfinite(_add(pos)) and _max(speed) <= RUNAWAY_SPEED_MPS
+            and _min(speed) >= -RUNAWAY_SPEED_MPS):
+        return False
+    if command.size >= 2:
+        law = command[1:]  # the leader's entry is ignored (NaN when SUMO drives it)
+        if not (_max(law) <= RUNAWAY_COMMAND_MPS2 and _min(law) >= -RUNAWAY_COMMAND_MPS2):
+            return False
+    # unknown gaps (NaN) are no sign: fmax / fmin skip them (an all-NaN error passes)
+    return spacing_error_m is None or not (_fmax(spacing_error_m) > RUNAWAY_ERROR_M
+                                           or _fmin(spacing_error_m) < -RUNAWAY_ERROR_M)
+
+
 def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
                command_mps2: np.ndarray | None, spacing_error_m: np.ndarray | None = None
                ) -> Divergence | None:
@@ -76,12 +105,8 @@ def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
     """
     pos = np.asarray(position_m, dtype=float)
     speed = np.asarray(speed_mps, dtype=float)
-    command = np.zeros(0) if command_mps2 is None else np.asarray(command_mps2, dtype=float)
-    # fast path (every step of every run): a NaN makes a max compare False
-    if (np.isfinite(pos.sum()) and np.abs(speed).max() <= RUNAWAY_SPEED_MPS
-            and (command.size < 2 or np.abs(command[1:]).max() <= RUNAWAY_COMMAND_MPS2)
-            and (spacing_error_m is None
-                 or not np.fmax.reduce(np.abs(spacing_error_m)) > RUNAWAY_ERROR_M)):
+    command = _NO_COMMAND if command_mps2 is None else np.asarray(command_mps2, dtype=float)
+    if _sane(pos, speed, command, spacing_error_m):
         return None
     if not np.isfinite(pos).all():
         i = int(np.flatnonzero(~np.isfinite(pos))[0])

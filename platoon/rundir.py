@@ -230,6 +230,7 @@ class TrajectoryLogger:
         self._x, self._v, self._a, self._u, self._gap = (np.empty(shape) for _ in range(5))
         self._extra = [np.empty(shape, dtype=bool if c in BOOL_EXTRAS else float)
                        for c in self.extra]
+        self._extra_pairs = tuple(zip(self.extra, self._extra, strict=True))
         self._vehicle = np.tile(np.arange(n, dtype=np.int32), self.chunk)
         self._k = 0
         # Non-nullable (NaN is a value, never a null): no definition levels to encode.
@@ -260,7 +261,7 @@ class TrajectoryLogger:
         self._a[k] = accel_mps2
         self._u[k] = command_mps2
         self._gap[k] = gap_m
-        for name, buf in zip(self.extra, self._extra, strict=True):
+        for name, buf in self._extra_pairs:
             buf[k] = extra[name]
         self._k = k + 1
         if self._k == self.chunk:

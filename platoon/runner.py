@@ -23,6 +23,7 @@ from platoon import rundir as rd
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
 from platoon.config import (
     CC_PEER,
+    NATIVE_PROTOCOLS,
     PROTOCOL_POLICY,
     Experiment,
     desired_offsets,
@@ -33,10 +34,11 @@ from platoon.config import (
     to_dict,
 )
 from platoon.control import build_protocol
+from platoon.divergence import divergence
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
 from platoon.leader import LeaderProfile, leader_profile
-from platoon.plant import Plant
+from platoon.plant import Event, Plant
 
 
 @dataclass(frozen=True)
@@ -261,10 +263,6 @@ def simulate(
 def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
               exp: Experiment):
     """The divergence of the step that started at ``t`` (recorded as an event), or None."""
-    from platoon.config import NATIVE_PROTOCOLS
-    from platoon.divergence import divergence
-    from platoon.plant import Event
-
     law = None if exp.controller.protocol in NATIVE_PROTOCOLS else raw  # SUMO's: NaN
     found = divergence(t, new.position_m, new.speed_mps, law, new.gap_m - spacing)
     if found is not None:

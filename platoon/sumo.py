@@ -1031,11 +1031,21 @@ class SumoPlant(Plant):
             self._lane_window[key] = found
         return found
 
-    def _no_outsider(self, libsumo: object, x: np.ndarray) -> bool:
+    def _no_outsider(self, libsumo: object, x: np.ndarray,
+                     ahead: np.ndarray | None = None) -> bool:
         """True when the lanes of the platoon's path hold exactly the N members, in order:
         then every member's ``getLeader`` is its predecessor and there is no cut-in, and
-        the per-member ``getLeader`` calls are skipped."""
-        if not self._fast_leaders or self.n < 2 or not (x[:-1] > x[1:]).all():
+        the per-member ``getLeader`` calls are skipped.
+
+        ``ahead`` is ``x[:-1] - x[1:]`` when the caller has it: the order test is then
+        ``min(ahead) > 0``, which is ``all(x[:-1] > x[1:])`` exactly (an IEEE difference
+        has the sign of the comparison, a NaN fails both) for one reduction instead of a
+        comparison and ``ndarray.all``."""
+        if not self._fast_leaders or self.n < 2:
+            return False
+        if ahead is None:
+            ahead = x[:-1] - x[1:]
+        if not np.minimum.reduce(ahead) > 0.0:
             return False
         if self.setup.lane_change_mode == 0:
             # members cannot leave the path's lanes (no lane changes; teleports and removals
@@ -1079,15 +1089,18 @@ class SumoPlant(Plant):
             lost = next(vid for vid in ids if vid not in known)
             self._lose(lost, "no longer in the simulation")
             return None
-        if (dist == SUMO_INVALID).any():  # off the road (e.g. while teleporting)
+        # off the road (e.g. while teleporting); the minimum first: one reduction per step
+        # instead of a comparison and ndarray.any (a NaN passes both, as before)
+        if np.minimum.reduce(dist) <= SUMO_INVALID and (dist == SUMO_INVALID).any():
             self._lose(ids[int(np.argmax(dist == SUMO_INVALID))], "not on the road")
             return None
         x = self._base + dist
         self._x, self._v, self._a = x, v, a
+        ahead = x[:-1] - x[1:]
         gap = np.empty(self.n)
         gap[0] = np.nan
-        gap[1:] = x[:-1] - x[1:] - s.lengths_m[:-1]
-        if not first and self._no_outsider(libsumo, x):
+        np.subtract(ahead, s.lengths_m[:-1], out=gap[1:])
+        if not first and self._no_outsider(libsumo, x, ahead):
             # no vehicle but members on the path: each leader is the predecessor, no cut-in
             # (getLeader's gap + minGap equals this geometric gap to 1e-6 m)
             if self._cut_in_any:
@@ -1147,8 +1160,11 @@ class SumoPlant(Plant):
             extra["fuel_mg_per_s"] = np.array([veh.getFuelConsumption(vid) for vid in ids])
             extra["co2_mg_per_s"] = np.array([veh.getCO2Emission(vid) for vid in ids])
         # x, v, a and gap are new arrays every step, shared with the plant's state: read-only
-        for arr in (x, v, a, gap):
-            arr.flags.writeable = False
+        # (setflags: 0.12 us a call, the flags.writeable property 0.4)
+        x.setflags(write=False)
+        v.setflags(write=False)
+        a.setflags(write=False)
+        gap.setflags(write=False)
         self._t = t = float(libsumo.simulation.getTime()) - self._t0
         return Snapshot(time_s=round(t, 9), position_m=x, speed_mps=v, accel_mps2=a,
                         gap_m=gap, extra=extra)
@@ -1178,7 +1194,9 @@ class SumoPlant(Plant):
         u = np.maximum(u, self._lo)  # NaN stays NaN
         np.minimum(u, self._hi, out=u)
         # "partial": some member is (or was) not commanded; the common case skips the masks
-        partial = self._released_any or not self._commanded_all or bool(np.isnan(u).any())
+        # (a NaN propagates through the maximum: one reduction, no isnan array)
+        partial = (self._released_any or not self._commanded_all
+                   or math.isnan(np.maximum.reduce(u)))
         if partial:
             want = self._commanded & ~np.isnan(u)
             u[~want] = 0.0
@@ -1202,7 +1220,8 @@ class SumoPlant(Plant):
                 self._feed_cc(libsumo)
             elif self.setup.native == "cc-consensus":
                 self._feed_consensus(libsumo)
-            self._leader_cmd = float(u[0]) if np.isfinite(u[0]) else 0.0
+            u0 = float(u[0])
+            self._leader_cmd = u0 if math.isfinite(u0) else 0.0
             if partial:
                 self._hand_over(libsumo, want)
                 on = np.flatnonzero(want)
@@ -1351,12 +1370,13 @@ class SumoPlant(Plant):
                 self._event("emergency-brake", vid, detail="SUMO reports an emergency stop")
 
     def _check_speeds(self, libsumo: object, snap: Snapshot) -> None:
+        # np.count_nonzero: 0.2 us on a small boolean array, ndarray.any 0.7-0.9
         hard = snap.accel_mps2 < self._hard
-        if self._emergency_any or hard.any():
+        if self._emergency_any or np.count_nonzero(hard):
             self._check_hard(snap, hard)
         # a NaN target (not commanded) compares False (no warning: comparisons are quiet)
         over = np.abs(snap.speed_mps - self._target) > SPEED_OVERRIDE_TOL_MPS
-        if self._override_any or over.any():
+        if self._override_any or np.count_nonzero(over):
             self._check_override(snap, over)
 
     def _check_hard(self, snap: Snapshot, hard: np.ndarray) -> None:
