@@ -6,9 +6,9 @@ metrics would carry ``Infinity`` or errors of 1e10 m judged "bounded".  The runn
 :func:`divergence` once per step; the first step it names ends the run with
 ``status = "diverged"`` and a ``diverged`` event.
 
-Cost, measured on the 2-core VM: about 3 us per step at N = 10 and 100 (a fast path of
-seven bare ufunc reductions, :func:`_sane`; it was 9-16 us with ``np.abs(...).max()`` and
-the runner's per-step imports).
+Cost, measured on the 2-core VM: about 3.5 us per step at N = 10 (a fast path of four
+dot products, :func:`_sane`; it was 9-16 us with ``np.abs(...).max()`` and the runner's
+per-step imports).
 """
 
 from __future__ import annotations
@@ -56,30 +56,42 @@ def _first_bad(name: str, values: np.ndarray, limit: float, unit: str) -> tuple[
 
 
 _NO_COMMAND = np.zeros(0)
-_add, _max, _min, _fmax, _fmin = (np.add.reduce, np.maximum.reduce, np.minimum.reduce,
-                                  np.fmax.reduce, np.fmin.reduce)
+#: The fast path's bounds on sums of squares: a quarter of each squared limit, so that the
+#: rounding of a dot product can never let a value beyond its limit through (any one
+#: entry beyond the limit alone makes the sum of squares 4x the bound).
+_SPEED_SQ = (RUNAWAY_SPEED_MPS / 2) ** 2
+_COMMAND_SQ = (RUNAWAY_COMMAND_MPS2 / 2) ** 2
+_ERROR_SQ = (RUNAWAY_ERROR_M / 2) ** 2
 
 
 def _sane(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
           spacing_error_m: np.ndarray | None) -> bool:
     """The fast path of every step: True only when :func:`divergence` finds nothing.
 
-    ``|s|.max() <= limit`` is computed as ``s.max() <= limit and s.min() >= -limit`` (a NaN
-    makes either compare False, as it makes the absolute maximum NaN), with the ufuncs'
-    ``reduce`` called directly: no temporary ``abs`` arrays and no ``ndarray.max`` wrapper.
-    Measured at N = 10 on the 2-core VM: 2.5 us against 9-12 us for the earlier
-    ``np.abs(...).max()`` form; the slow path still decides whenever this says False.
+    One dot product per signal: ``s @ s`` is NaN when any entry is NaN, infinite when any
+    is infinite, and at least ``s_i**2`` for every ``i`` (a sum of non-negative terms,
+    whatever the summation order), so ``s @ s < (limit / 2)**2`` implies ``|s_i| <= limit``
+    for all ``i``; whenever it says False the exact slow path decides (a run near the
+    limits only pays the slow path).  The leader's command and spacing error (NaN for
+    the gap it does not have) are checked on their own.  Measured at N = 10 on the 2-core
+    VM: a ufunc reduction costs ~1.1 us here, a small dot product ~0.65, ``np.abs(...)
+    .max()`` ~1.5; this path takes ~3.5 us, the earlier four ``abs``/``max`` pairs 9-12.
     """
-    if not (math.isfinite(_add(pos)) and _max(speed) <= RUNAWAY_SPEED_MPS
-            and _min(speed) >= -RUNAWAY_SPEED_MPS):
+    if not (math.isfinite(pos @ pos) and speed @ speed < _SPEED_SQ):
         return False
     if command.size >= 2:
         law = command[1:]  # the leader's entry is ignored (NaN when SUMO drives it)
-        if not (_max(law) <= RUNAWAY_COMMAND_MPS2 and _min(law) >= -RUNAWAY_COMMAND_MPS2):
+        if not law @ law < _COMMAND_SQ:
             return False
-    # unknown gaps (NaN) are no sign: fmax / fmin skip them (an all-NaN error passes)
-    return spacing_error_m is None or not (_fmax(spacing_error_m) > RUNAWAY_ERROR_M
-                                           or _fmin(spacing_error_m) < -RUNAWAY_ERROR_M)
+    if spacing_error_m is None:
+        return True
+    err = np.asarray(spacing_error_m, dtype=float)
+    if err.size == 0:
+        return True
+    lead = float(err[0])  # NaN on every plant (the leader has no gap): no sign
+    follow = err[1:]
+    return ((math.isnan(lead) or abs(lead) <= RUNAWAY_ERROR_M)
+            and (follow.size == 0 or follow @ follow < _ERROR_SQ))
 
 
 def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,

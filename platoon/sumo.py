@@ -1037,15 +1037,14 @@ class SumoPlant(Plant):
         then every member's ``getLeader`` is its predecessor and there is no cut-in, and
         the per-member ``getLeader`` calls are skipped.
 
-        ``ahead`` is ``x[:-1] - x[1:]`` when the caller has it: the order test is then
-        ``min(ahead) > 0``, which is ``all(x[:-1] > x[1:])`` exactly (an IEEE difference
-        has the sign of the comparison, a NaN fails both) for one reduction instead of a
-        comparison and ``ndarray.all``."""
+        ``ahead`` is ``x[:-1] - x[1:]`` when the caller has it (the gaps need it): the order
+        test ``ahead > 0`` is then ``x[:-1] > x[1:]`` exactly (an IEEE difference has the
+        sign of the comparison; a NaN fails both)."""
         if not self._fast_leaders or self.n < 2:
             return False
         if ahead is None:
             ahead = x[:-1] - x[1:]
-        if not np.minimum.reduce(ahead) > 0.0:
+        if np.count_nonzero(ahead > 0.0) != self.n - 1:
             return False
         if self.setup.lane_change_mode == 0:
             # members cannot leave the path's lanes (no lane changes; teleports and removals
@@ -1089,9 +1088,9 @@ class SumoPlant(Plant):
             lost = next(vid for vid in ids if vid not in known)
             self._lose(lost, "no longer in the simulation")
             return None
-        # off the road (e.g. while teleporting); the minimum first: one reduction per step
-        # instead of a comparison and ndarray.any (a NaN passes both, as before)
-        if np.minimum.reduce(dist) <= SUMO_INVALID and (dist == SUMO_INVALID).any():
+        # off the road (e.g. while teleporting).  np.count_nonzero, here and below: 0.2 us on
+        # a small boolean array, where ndarray.any / .all and ufunc reductions cost ~1 us
+        if np.count_nonzero(dist == SUMO_INVALID):
             self._lose(ids[int(np.argmax(dist == SUMO_INVALID))], "not on the road")
             return None
         x = self._base + dist
@@ -1194,9 +1193,8 @@ class SumoPlant(Plant):
         u = np.maximum(u, self._lo)  # NaN stays NaN
         np.minimum(u, self._hi, out=u)
         # "partial": some member is (or was) not commanded; the common case skips the masks
-        # (a NaN propagates through the maximum: one reduction, no isnan array)
         partial = (self._released_any or not self._commanded_all
-                   or math.isnan(np.maximum.reduce(u)))
+                   or bool(np.count_nonzero(np.isnan(u))))
         if partial:
             want = self._commanded & ~np.isnan(u)
             u[~want] = 0.0
@@ -1370,7 +1368,6 @@ class SumoPlant(Plant):
                 self._event("emergency-brake", vid, detail="SUMO reports an emergency stop")
 
     def _check_speeds(self, libsumo: object, snap: Snapshot) -> None:
-        # np.count_nonzero: 0.2 us on a small boolean array, ndarray.any 0.7-0.9
         hard = snap.accel_mps2 < self._hard
         if self._emergency_any or np.count_nonzero(hard):
             self._check_hard(snap, hard)

@@ -108,6 +108,56 @@ def test_divergence_guard_ignores_what_is_no_sign(case):
     assert divergence(0.0, np.array([0.0, -15.0]), np.array([20.0, 20.0]), u, e) is None
 
 
+def _oracle(x, v, u, e) -> bool:
+    """Diverged? Written from the documented rule, independently of the guard's code."""
+    from platoon.divergence import RUNAWAY_COMMAND_MPS2, RUNAWAY_ERROR_M, RUNAWAY_SPEED_MPS
+
+    bad = not all(math.isfinite(p) for p in x)
+    bad |= any(not math.isfinite(s) or abs(s) > RUNAWAY_SPEED_MPS for s in v)
+    bad |= any(not math.isfinite(c) or abs(c) > RUNAWAY_COMMAND_MPS2 for c in u[1:])
+    if e is not None:
+        bad |= any(math.isfinite(d) and abs(d) > RUNAWAY_ERROR_M for d in e)
+    return bad
+
+
+@pytest.mark.parametrize("n", [1, 2, 10, 100])
+def test_divergence_fast_path_agrees_with_the_rule_at_the_limits(n):
+    """The per-step fast path (sums of squares) may only ever say "fine" when the rule
+    says so, and the guard as a whole must agree with the rule everywhere: values just
+    below, at and above each limit, NaN, +-inf, huge-but-finite positions, leader
+    entries, in random mixtures."""
+    from platoon.divergence import RUNAWAY_COMMAND_MPS2, RUNAWAY_ERROR_M, RUNAWAY_SPEED_MPS
+
+    rng = np.random.default_rng(n)
+    up = np.nextafter
+
+    def pool(limit):
+        return np.array([0.0, -0.0, 1.0, -3.5, limit, -limit, up(limit, np.inf),
+                         -up(limit, np.inf), up(limit, 0), limit / 2, 0.9 * limit,
+                         np.nan, np.inf, -np.inf, 1e300, -1e300])
+
+    speeds, cmds, errs = (pool(RUNAWAY_SPEED_MPS), pool(RUNAWAY_COMMAND_MPS2),
+                          pool(RUNAWAY_ERROR_M))
+    positions = np.array([0.0, -8.0, 1e4, -1e12, 1e154, 1e300, np.nan, np.inf, -np.inf])
+    tame = 0
+    for trial in range(3000):
+        # mostly tame arrays with a few entries drawn from the pools (so both paths run)
+        k = rng.integers(0, 3)
+        x = -8.0 * np.arange(n)
+        v = np.full(n, 20.0)
+        u = rng.normal(0.0, 1.0, n)
+        e = np.r_[np.nan, rng.normal(0.0, 1.0, n - 1)]
+        for arr, src in ((x, positions), (v, speeds), (u, cmds), (e, errs)):
+            idx = rng.integers(0, n, k)
+            arr[idx] = rng.choice(src, k)
+        e_arg = None if trial % 7 == 0 else e
+        want = _oracle(x, v, u, e_arg)
+        got = divergence(0.0, x, v, u, e_arg)
+        assert (got is not None) == want, (x, v, u, e_arg, got)
+        tame += not want
+    assert 300 < tame < 2900  # both outcomes were exercised
+
+
 def test_strict_json_replaces_every_non_finite_number():
     data = {"a": math.inf, "b": [np.float64("nan"), 1.0], "c": {"d": -math.inf},
             "e": np.array([1.0, np.inf])}
