@@ -265,7 +265,20 @@ class Linear(Operator):
 
     def value(self, z: ArrayLike, t: float, nbr: ArrayLike | None = None) -> FloatArray:
         z = _as_signal(z, self.n, self.label)
+        if nbr is None and _csr_matvec is not None:
+            return self._product(np.ascontiguousarray(z))
         lz = _laplacian_apply(self.graph, z, nbr, self.label)
+        return lz if self._unit else self._gain * lz
+
+    def _product(self, z: FloatArray) -> FloatArray:
+        """``k L z`` for a checked, contiguous float64 ``z`` of shape ``(N,)``: the CSR
+        product of :func:`_laplacian_apply` without its checks and dispatch (the
+        compositional law evaluates three per step, and at small N each Python call is a
+        sizeable share of the step).  Needs scipy's ``csr_matvec``."""
+        n = self.n
+        lap = self.graph.laplacian
+        lz = np.zeros(n)
+        _csr_matvec(n, n, lap.indptr, lap.indices, lap.data, z, lz)
         return lz if self._unit else self._gain * lz
 
     def rate(

@@ -34,7 +34,14 @@ import numpy.typing as npt
 
 from controllers.errors import AssumptionError, ControllerError, GraphError
 from controllers.graphs import Graph, _format_vehicles
-from controllers.operators import Operator, Saturated, SinusoidalGating, TimeVarying
+from controllers.operators import (
+    Linear,
+    Operator,
+    Saturated,
+    SinusoidalGating,
+    TimeVarying,
+    _csr_matvec,
+)
 
 __all__ = [
     "PROTOCOLS",
@@ -263,10 +270,19 @@ class Compositional(SecondOrderProtocol):
     ) -> None:
         super().__init__((L1, L2), ("L1", "L2"), True, offsets, accel_limits)
         self.L1, self.L2 = self.operators
+        #: both operators linear and scipy's CSR kernel available: :meth:`accel` without a
+        #: link evaluates ``-k2 L (v + k1 L x) - k1 L v`` directly (the same three products
+        #: and the same arithmetic, in the same order, without the generic operator calls)
+        self._linear = (type(self.L1) is Linear and type(self.L2) is Linear
+                        and _csr_matvec is not None)
 
     def accel(self, t: float, x: ArrayLike, v: ArrayLike, link: Link | None = None) -> FloatArray:
         xt, v = self._inputs(x, v)
         L1, L2 = self.L1, self.L2
+        if link is None and self._linear:
+            vc = np.ascontiguousarray(v)
+            e = L1._product(xt)
+            return self._output(-L2._product(v + e) - L1._product(vc))
         px = _ask(link, L1, "position", xt)
         pv = _ask(link, L1, "speed", v)
         e = L1.value(xt, t, px)

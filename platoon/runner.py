@@ -180,7 +180,7 @@ def simulate(
                     # flags it saturated when outside [lo, hi])
                     first[0] = False
                     first[1] = False
-                    np.copyto(raw, a)
+                    raw[...] = a
                     raw[0] = u0
                     if link is not None:
                         link.end_evaluation()

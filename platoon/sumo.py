@@ -1101,10 +1101,11 @@ class SumoPlant(Plant):
         np.subtract(ahead, s.lengths_m[:-1], out=gap[1:])
         if not first and self._no_outsider(libsumo, x, ahead):
             # no vehicle but members on the path: each leader is the predecessor, no cut-in
-            # (getLeader's gap + minGap equals this geometric gap to 1e-6 m)
+            # (getLeader's gap + minGap equals this geometric gap to 1e-6 m); the read-only gap
+            # array serves as all three gap readings, unchanged, without copies
             if self._cut_in_any:
                 self._cut_outs(range(1, n))
-            return self._snapshot(libsumo, x, v, a, gap, gap.copy(), gap, v, self._no_cut)
+            return self._snapshot(libsumo, x, v, a, gap, gap, gap, v, self._no_cut)
         look = np.where(np.isfinite(gap[1:]), np.maximum(gap[1:], 0.0) + 50.0, 50.0).tolist()
         leads = [veh.getLeader(vid, d) for vid, d in zip(ids[1:], look, strict=True)]
         sg = np.full(self.n, np.nan)
@@ -1187,7 +1188,9 @@ class SumoPlant(Plant):
         if self.status != "ok":
             return None
         t = self._t
-        u = np.asarray(policy(t, self._x.copy(), self._v.copy(), self._a.copy()), dtype=float)
+        # the state arrays are the last snapshot's, read-only (see _snapshot): handed to the
+        # policy as they are, no copies
+        u = np.asarray(policy(t, self._x, self._v, self._a), dtype=float)
         if u.shape != (self.n,):
             raise ValueError(f"policy returned shape {u.shape}, expected ({self.n},)")
         u = np.maximum(u, self._lo)  # NaN stays NaN
