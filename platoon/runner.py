@@ -98,7 +98,20 @@ def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
     if exp.plant == "ideal" and exp.ideal.integrator == "rk4":
         return leader.accel
     h = exp.step_s
-    return lambda t: (leader.speed(step_start[0] + h) - leader.speed(step_start[0])) / h
+    ends: dict[float, float] = {}  # v_L at the last step's end: usually this step's start
+
+    def command(t: float) -> float:
+        t0 = step_start[0]
+        v0 = ends.get(t0)
+        if v0 is None:
+            v0 = leader.speed(t0)
+        t1 = t0 + h
+        v1 = leader.speed(t1)
+        ends.clear()
+        ends[t1] = v1  # v_L is a pure function of t: reusing its value is exact
+        return (v1 - v0) / h
+
+    return command
 
 
 def simulate(
