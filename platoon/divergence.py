@@ -62,6 +62,13 @@ _NO_COMMAND = np.zeros(0)
 _SPEED_SQ = (RUNAWAY_SPEED_MPS / 2) ** 2
 _COMMAND_SQ = (RUNAWAY_COMMAND_MPS2 / 2) ** 2
 _ERROR_SQ = (RUNAWAY_ERROR_M / 2) ** 2
+#: Above this many vehicles the fast path uses reductions instead of dot products: numpy's
+#: ``@`` calls BLAS, and OpenBLAS runs a long dot product on several threads whose
+#: spinning afterwards took the CPU from the step itself (measured: the ideal plant's full
+#: step at N = 1e5 went 0.27 -> 0.64 CPU-us per vehicle-step, 0.23 with
+#: OPENBLAS_NUM_THREADS=1); OpenBLAS keeps dot products of up to 10 000 entries on one
+#: thread, and at this size the reductions' fixed cost no longer matters.
+_DOT_MAX_N = 4096
 
 
 def _sane(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
@@ -77,6 +84,8 @@ def _sane(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
     VM: a ufunc reduction costs ~1.1 us here, a small dot product ~0.65, ``np.abs(...)
     .max()`` ~1.5; this path takes ~3.5 us, the earlier four ``abs``/``max`` pairs 9-12.
     """
+    if pos.size > _DOT_MAX_N:
+        return _sane_large(pos, speed, command, spacing_error_m)
     if not (math.isfinite(pos @ pos) and speed @ speed < _SPEED_SQ):
         return False
     if command.size >= 2:
@@ -92,6 +101,15 @@ def _sane(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
     follow = err[1:]
     return ((math.isnan(lead) or abs(lead) <= RUNAWAY_ERROR_M)
             and (follow.size == 0 or follow @ follow < _ERROR_SQ))
+
+
+def _sane_large(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
+                spacing_error_m: np.ndarray | None) -> bool:
+    """:func:`_sane` for large platoons, by reductions (no BLAS: see :data:`_DOT_MAX_N`)."""
+    return bool(np.isfinite(pos.sum()) and np.abs(speed).max() <= RUNAWAY_SPEED_MPS
+                and (command.size < 2 or np.abs(command[1:]).max() <= RUNAWAY_COMMAND_MPS2)
+                and (spacing_error_m is None
+                     or not np.fmax.reduce(np.abs(spacing_error_m)) > RUNAWAY_ERROR_M))
 
 
 def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,

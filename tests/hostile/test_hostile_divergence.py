@@ -120,7 +120,7 @@ def _oracle(x, v, u, e) -> bool:
     return bad
 
 
-@pytest.mark.parametrize("n", [1, 2, 10, 100])
+@pytest.mark.parametrize("n", [1, 2, 10, 100, 5000])  # 5000: the large-N path
 def test_divergence_fast_path_agrees_with_the_rule_at_the_limits(n):
     """The per-step fast path (sums of squares) may only ever say "fine" when the rule
     says so, and the guard as a whole must agree with the rule everywhere: values just
