@@ -6,12 +6,14 @@ metrics would carry ``Infinity`` or errors of 1e10 m judged "bounded".  The runn
 :func:`divergence` once per step; the first step it names ends the run with
 ``status = "diverged"`` and a ``diverged`` event.
 
-Cost, measured on the 2-core VM: about 9 us per step whatever N up to 1000 (a fast path of
-three reductions), i.e. 0.09 us per vehicle-step at N = 100, ~3 % of the platoon step.
+Cost, measured on the 2-core VM: about 3.5 us per step at N = 10 (a fast path of four
+dot products, :func:`_sane`; it was 9-16 us with ``np.abs(...).max()`` and the runner's
+per-step imports).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +55,63 @@ def _first_bad(name: str, values: np.ndarray, limit: float, unit: str) -> tuple[
     return None
 
 
+_NO_COMMAND = np.zeros(0)
+#: The fast path's bounds on sums of squares: a quarter of each squared limit, so that the
+#: rounding of a dot product can never let a value beyond its limit through (any one
+#: entry beyond the limit alone makes the sum of squares 4x the bound).
+_SPEED_SQ = (RUNAWAY_SPEED_MPS / 2) ** 2
+_COMMAND_SQ = (RUNAWAY_COMMAND_MPS2 / 2) ** 2
+_ERROR_SQ = (RUNAWAY_ERROR_M / 2) ** 2
+#: Above this many vehicles the fast path uses reductions instead of dot products: numpy's
+#: ``@`` calls BLAS, and OpenBLAS runs a long dot product on several threads whose
+#: spinning afterwards took the CPU from the step itself (measured: the ideal plant's full
+#: step at N = 1e5 went 0.27 -> 0.64 CPU-us per vehicle-step, 0.23 with
+#: OPENBLAS_NUM_THREADS=1); OpenBLAS keeps dot products of up to 10 000 entries on one
+#: thread, and at this size the reductions' fixed cost no longer matters.
+_DOT_MAX_N = 4096
+
+
+def _sane(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
+          spacing_error_m: np.ndarray | None) -> bool:
+    """The fast path of every step: True only when :func:`divergence` finds nothing.
+
+    One dot product per signal: ``s @ s`` is NaN when any entry is NaN, infinite when any
+    is infinite, and at least ``s_i**2`` for every ``i`` (a sum of non-negative terms,
+    whatever the summation order), so ``s @ s < (limit / 2)**2`` implies ``|s_i| <= limit``
+    for all ``i``; whenever it says False the exact slow path decides (a run near the
+    limits only pays the slow path).  The leader's command and spacing error (NaN for
+    the gap it does not have) are checked on their own.  Measured at N = 10 on the 2-core
+    VM: a ufunc reduction costs ~1.1 us here, a small dot product ~0.65, ``np.abs(...)
+    .max()`` ~1.5; this path takes ~3.5 us, the earlier four ``abs``/``max`` pairs 9-12.
+    """
+    if pos.size > _DOT_MAX_N:
+        return _sane_large(pos, speed, command, spacing_error_m)
+    if not (math.isfinite(pos @ pos) and speed @ speed < _SPEED_SQ):
+        return False
+    if command.size >= 2:
+        law = command[1:]  # the leader's entry is ignored (NaN when SUMO drives it)
+        if not law @ law < _COMMAND_SQ:
+            return False
+    if spacing_error_m is None:
+        return True
+    err = np.asarray(spacing_error_m, dtype=float)
+    if err.size == 0:
+        return True
+    lead = float(err[0])  # NaN on every plant (the leader has no gap): no sign
+    follow = err[1:]
+    return ((math.isnan(lead) or abs(lead) <= RUNAWAY_ERROR_M)
+            and (follow.size == 0 or follow @ follow < _ERROR_SQ))
+
+
+def _sane_large(pos: np.ndarray, speed: np.ndarray, command: np.ndarray,
+                spacing_error_m: np.ndarray | None) -> bool:
+    """:func:`_sane` for large platoons, by reductions (no BLAS: see :data:`_DOT_MAX_N`)."""
+    return bool(np.isfinite(pos.sum()) and np.abs(speed).max() <= RUNAWAY_SPEED_MPS
+                and (command.size < 2 or np.abs(command[1:]).max() <= RUNAWAY_COMMAND_MPS2)
+                and (spacing_error_m is None
+                     or not np.fmax.reduce(np.abs(spacing_error_m)) > RUNAWAY_ERROR_M))
+
+
 def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
                command_mps2: np.ndarray | None, spacing_error_m: np.ndarray | None = None
                ) -> Divergence | None:
@@ -76,12 +135,8 @@ def divergence(time_s: float, position_m: np.ndarray, speed_mps: np.ndarray,
     """
     pos = np.asarray(position_m, dtype=float)
     speed = np.asarray(speed_mps, dtype=float)
-    command = np.zeros(0) if command_mps2 is None else np.asarray(command_mps2, dtype=float)
-    # fast path (every step of every run): a NaN makes a max compare False
-    if (np.isfinite(pos.sum()) and np.abs(speed).max() <= RUNAWAY_SPEED_MPS
-            and (command.size < 2 or np.abs(command[1:]).max() <= RUNAWAY_COMMAND_MPS2)
-            and (spacing_error_m is None
-                 or not np.fmax.reduce(np.abs(spacing_error_m)) > RUNAWAY_ERROR_M)):
+    command = _NO_COMMAND if command_mps2 is None else np.asarray(command_mps2, dtype=float)
+    if _sane(pos, speed, command, spacing_error_m):
         return None
     if not np.isfinite(pos).all():
         i = int(np.flatnonzero(~np.isfinite(pos))[0])

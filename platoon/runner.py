@@ -24,6 +24,7 @@ from platoon import rundir as rd
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
 from platoon.config import (
     CC_PEER,
+    NATIVE_PROTOCOLS,
     PROTOCOL_POLICY,
     Experiment,
     desired_offsets,
@@ -34,10 +35,11 @@ from platoon.config import (
     to_dict,
 )
 from platoon.control import build_protocol
+from platoon.divergence import divergence
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
 from platoon.leader import LeaderProfile, leader_profile
-from platoon.plant import Plant
+from platoon.plant import Event, Plant
 
 if TYPE_CHECKING:
     from platoon.analysis.metrics import Metrics
@@ -100,7 +102,20 @@ def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
     if exp.plant == "ideal" and exp.ideal.integrator == "rk4":
         return leader.accel
     h = exp.step_s
-    return lambda t: (leader.speed(step_start[0] + h) - leader.speed(step_start[0])) / h
+    ends: dict[float, float] = {}  # v_L at the last step's end: usually this step's start
+
+    def command(t: float) -> float:
+        t0 = step_start[0]
+        v0 = ends.get(t0)
+        if v0 is None:
+            v0 = leader.speed(t0)
+        t1 = t0 + h
+        v1 = leader.speed(t1)
+        ends.clear()
+        ends[t1] = v1  # v_L is a pure function of t: reusing its value is exact
+        return (v1 - v0) / h
+
+    return command
 
 
 def simulate(
@@ -182,7 +197,7 @@ def simulate(
                     # flags it saturated when outside [lo, hi])
                     first[0] = False
                     first[1] = False
-                    np.copyto(raw, a)
+                    raw[...] = a
                     raw[0] = u0
                     if link is not None:
                         link.end_evaluation()
@@ -264,10 +279,6 @@ def simulate(
 def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
               exp: Experiment):
     """The divergence of the step that started at ``t`` (recorded as an event), or None."""
-    from platoon.config import NATIVE_PROTOCOLS
-    from platoon.divergence import divergence
-    from platoon.plant import Event
-
     law = None if exp.controller.protocol in NATIVE_PROTOCOLS else raw  # SUMO's: NaN
     found = divergence(t, new.position_m, new.speed_mps, law, new.gap_m - spacing)
     if found is not None:
