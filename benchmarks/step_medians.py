@@ -47,7 +47,7 @@ def case_c(n: int, steps: int) -> dict:
     import platoon.comms as comms
     import platoon.rundir as rundir
     import platoon.runner as runner
-    import platoon.sumo as sumo
+    import platoon.sumo.plant as sumo
 
     pc = time.perf_counter
     cur: collections.defaultdict[str, float] = collections.defaultdict(float)
