@@ -17,7 +17,7 @@ from pathlib import Path
 
 from platoon import __version__
 from platoon.config import CONTROLLER_NAMES
-from platoon.errors import InputError, SimulationError
+from platoon.errors import InputError, SimulationError, Terminated, terminate_as_interrupt
 
 PAPER_CASES = ("time-varying", "saturated", "gps-delay")
 
@@ -118,37 +118,10 @@ def _out_dir(path: Path | None, default: str, overwrite: bool) -> Path:
             "--overwrite (nothing was changed)",
             file=str(out),
         )
+    from platoon.rundir import check_writable
+
     check_writable(out, "--out" if path is not None else None)
     return out
-
-
-def check_writable(out: Path, field: str | None = None) -> None:
-    """Refuse an output directory that cannot be created or written (before anything runs).
-
-    The nearest existing ancestor of ``out`` (``out`` itself when it exists) must be a
-    directory this user may write into.
-
-    Parameters
-    ----------
-    out : the output directory.
-    field : the option that named it (``--out``), for the message.
-
-    Raises
-    ------
-    InputError
-    """
-    probe = out.absolute()
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if not probe.is_dir():
-        raise InputError(f"cannot create {str(out)!r}: {str(probe)!r} is not a directory",
-                         file=str(out), field=field)
-    if not os.access(probe, os.W_OK | os.X_OK):
-        what = "the output directory" if probe == out.absolute() else f"its parent {str(probe)!r}"
-        raise InputError(f"cannot write here: {what} is not writable by this user (permission "
-                         "denied); choose another --out", file=str(out), field=field)
 
 
 def replacing(out: Path, overwrite: bool) -> tuple[Path, bool]:
@@ -307,9 +280,14 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from platoon.sweep import run_sweep_cli
+    """0 when every run finished (whatever its physics), 1 when some failed, timed out or
+    crashed (they can be redone with ``--retry-failed``)."""
+    from platoon.sweep import run_sweep
 
-    return run_sweep_cli(args)
+    result = run_sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
+                       timeout_s=args.timeout, retry_failed=args.retry_failed,
+                       quiet=args.quiet, allow_large=args.allow_large)
+    return 1 if result.failed else 0
 
 
 COMMANDS = {
@@ -329,7 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    previous = _terminate_as_interrupt()
+    previous = terminate_as_interrupt()
     try:
         return COMMANDS[args.command](args)
     except InputError as exc:
@@ -351,24 +329,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread so that every ``finally`` (SUMO's temporary
-    directory, the logger's temporary file, a sweep's child processes) cleans up."""
-
-
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated()
-
-
-def _terminate_as_interrupt():
-    """Turn SIGTERM into :class:`Terminated` for the duration of a command (main thread
-    only); returns the previous handler (None when it could not be installed)."""
-    try:
-        return signal.signal(signal.SIGTERM, _raise_terminated)
-    except ValueError:  # not the main thread (e.g. called from a worker)
-        return None
 
 
 def message_block(head: str, text: str) -> str:

@@ -11,6 +11,7 @@ class InputError(ValueError):
     """
 
     def __init__(self, message: str, *, file: str | None = None, field: str | None = None):
+        self.reason = message  # the message without its file/field prefix
         self.file = file
         self.field = field
         prefix = ""
@@ -23,3 +24,27 @@ class InputError(ValueError):
 
 class SimulationError(RuntimeError):
     """The simulator failed while running (SUMO's own error text is part of the message)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that every ``finally`` (SUMO's temporary
+    directory, the logger's temporary file, a sweep's child processes) cleans up."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def terminate_as_interrupt():
+    """Turn SIGTERM into :class:`Terminated` in this process (main thread only).
+
+    Returns
+    -------
+    The previous handler, or None when it could not be installed (not the main thread).
+    """
+    import signal
+
+    try:
+        return signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread (e.g. called from a worker)
+        return None

@@ -21,6 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import tomli_w
 
+from platoon.errors import InputError
 from platoon.plant import Event
 
 CONFIG = "config.toml"
@@ -300,3 +301,32 @@ class TrajectoryLogger:
             self._writer.close()
             self._writer = None
         self._tmp.unlink(missing_ok=True)
+
+
+def check_writable(out: Path, field: str | None = None) -> None:
+    """Refuse an output directory that cannot be created or written (before anything runs).
+
+    The nearest existing ancestor of ``out`` (``out`` itself when it exists) must be a
+    directory this user may write into.
+
+    Parameters
+    ----------
+    out : the output directory.
+    field : the option that named it (``--out``), for the message.
+
+    Raises
+    ------
+    InputError
+    """
+    probe = out.absolute()
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"cannot create {str(out)!r}: {str(probe)!r} is not a directory",
+                         file=str(out), field=field)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = "the output directory" if probe == out.absolute() else f"its parent {str(probe)!r}"
+        raise InputError(f"cannot write here: {what} is not writable by this user (permission "
+                         "denied); choose another --out", file=str(out), field=field)

@@ -124,7 +124,7 @@ def test_schema_error_names_the_sweep_file(tmp_path):
 
 
 def test_unreachable_scheduler_is_reported_quickly(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("platoon.sweep.SCHEDULER_TIMEOUT_S", 2.0)
+    monkeypatch.setattr("platoon.sweep.driver.SCHEDULER_TIMEOUT_S", 2.0)
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

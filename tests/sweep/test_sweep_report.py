@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from platoon.sweep import load_sweep
-from platoon.sweep_report import write_sweep_report
+from platoon.sweep.report import write_sweep_report
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "sumo_scenarios" / "sweeps"
 

@@ -114,11 +114,11 @@ def test_a_different_sweep_is_refused(reference, tmp_path, capsys):
 
 
 def test_a_second_driver_on_the_same_directory_is_refused(tmp_path, capsys):
-    from platoon.sweep import _lock
+    from platoon.sweep.store import lock_dir
 
     path = write(tmp_path, FOUR)
     out = tmp_path / "out"
-    held = _lock(out)  # as if another driver were running
+    held = lock_dir(out)  # as if another driver were running
     try:
         assert main(["sweep", str(path), "--out", str(out), "--quiet"]) == 2
         assert "another 'platoon sweep' is running" in capsys.readouterr().err

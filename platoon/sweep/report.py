@@ -1,0 +1,189 @@
+"""``DIR/report.html`` of a sweep: the scale-fragility picture and the results table.
+
+The report is self-contained (PNG plots embedded as base64) and reads only
+``results.parquet`` (and ``plan.json`` for the list of swept fields) of the sweep directory.
+Against the platoon size (or, when the size is not swept, the first numeric swept field) it
+plots, on a log y axis, the peak spacing error and the head-to-tail amplification (peak and
+L2), one line per value of the other swept fields (typically ``controller.protocol``), the
+mean over repetitions with the minimum and maximum as a band.  Runs that did not finish with
+status ``ok`` are listed and left out of the plots.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from platoon import rundir as rd
+from platoon.errors import InputError
+
+REPORT = "report.html"
+#: (column, axis label, log y) of the plotted figures; those present are drawn.
+PLOTTED = (
+    ("metrics.string_stability.max_peak_abs_error_m", "peak |spacing error| [m]", True),
+    ("metrics.string_stability.head_to_tail_ratio_linf", "head-to-tail ratio (peak)", True),
+    ("metrics.string_stability.head_to_tail_ratio_l2", "head-to-tail ratio (L2)", True),
+    ("metrics.safety.min_gap_m", "minimum gap [m]", False),
+)
+_FIXED = ("run_id", "index", "repetition", "seed", "status", "error", "stderr_tail",
+          "returncode", "wall_time_s")
+_TABLE_METRICS = (
+    "metrics.string_stability.max_peak_abs_error_m",
+    "metrics.string_stability.head_to_tail_ratio_linf",
+    "metrics.string_stability.head_to_tail_ratio_l2",
+    "metrics.string_stability.growth.class",
+    "metrics.string_stability.strict_linf",
+    "metrics.safety.min_gap_m",
+    "metrics.safety.collisions",
+)
+
+
+def _fields(sweep_dir: Path, frame: pd.DataFrame) -> list[str]:
+    try:
+        return list(json.loads((sweep_dir / "plan.json").read_text())["fields"])
+    except (OSError, ValueError, KeyError):
+        return [c for c in frame.columns if c not in _FIXED and not c.startswith("metrics.")]
+
+
+def _x_field(frame: pd.DataFrame, fields: list[str]) -> str | None:
+    numeric = [f for f in fields if pd.api.types.is_numeric_dtype(frame[f])
+               and frame[f].nunique() > 1]
+    if "platoon.size" in numeric:
+        return "platoon.size"
+    return numeric[0] if numeric else None
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def _figure(ok: pd.DataFrame, x: str, groups: list[str]) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(c, label, log) for c, label, log in PLOTTED if c in ok.columns
+              and pd.api.types.is_numeric_dtype(ok[c]) and ok[c].notna().any()]
+    if not panels:
+        return None
+    ncols = 2 if len(panels) > 1 else 1
+    nrows = -(-len(panels) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6 * ncols, 4 * nrows),
+                             constrained_layout=True, squeeze=False)
+    keyed = ok.assign(_group=ok[groups].astype(str).agg(", ".join, axis=1) if groups else "all")
+    flat = list(axes.ravel())
+    for ax in flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, (col, label, log) in zip(flat, panels, strict=False):
+        for name, sub in keyed.groupby("_group", sort=True):
+            stats = sub.groupby(x)[col].agg(["mean", "min", "max"]).sort_index()
+            ax.plot(stats.index, stats["mean"], marker="o", ms=4, label=str(name))
+            if (stats["max"] > stats["min"]).any():
+                ax.fill_between(stats.index, stats["min"], stats["max"], alpha=0.2)
+        values = keyed[col].to_numpy(dtype=float)
+        if log and np.all(values[np.isfinite(values)] > 0):
+            ax.set_yscale("log")
+        ax.set_xlabel(x)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+    flat[0].legend(fontsize=8, title=", ".join(groups) if groups else None)
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+def _readable_results(sweep_dir: Path) -> None:
+    """A sweep's ``results.parquet`` that cannot be read is rebuilt from the run records
+    (it is derived data: every finished run keeps its ``result.json``); without the sweep's
+    plan it is refused with one message."""
+    import pyarrow.parquet as pq
+
+    results = sweep_dir / "results.parquet"
+    try:
+        pq.read_metadata(results)
+        return
+    except Exception as exc:  # pyarrow raises ArrowInvalid, OSError...  # noqa: BLE001
+        reason = " ".join(str(exc).split())
+    if not (sweep_dir / "plan.json").is_file():
+        raise InputError(f"is not a readable Parquet file ({reason}) and there is no plan.json "
+                         "to rebuild it from; rerun the sweep", file=str(results))
+    from platoon.sweep.store import write_results
+
+    try:
+        frame = write_results(sweep_dir)
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(f"is not a readable Parquet file ({reason}) and could not be rebuilt "
+                         f"from the run records ({exc}); rerun the sweep with the same "
+                         "command", file=str(results)) from None
+    import sys
+
+    print(f"platoon: warning: {results} was unreadable ({reason}); rebuilt from "
+          f"{len(frame)} run records", file=sys.stderr)
+
+
+def write_sweep_report(sweep_dir: str | Path) -> Path:
+    """Build ``DIR/report.html`` for a sweep directory holding ``results.parquet``.
+
+    Parameters
+    ----------
+    sweep_dir : the sweep directory.
+
+    Returns
+    -------
+    Path
+        The report file (written atomically).
+    """
+    sweep_dir = Path(sweep_dir)
+    _readable_results(sweep_dir)
+    frame = pd.read_parquet(sweep_dir / "results.parquet")
+    fields = _fields(sweep_dir, frame)
+    ok = frame[frame["status"] == "ok"]
+    x = _x_field(ok, fields) if len(ok) else None
+    groups = [f for f in fields if f != x and f != "seed"]
+    parts = [f"<h1>Sweep {html.escape(sweep_dir.name)}</h1>"]
+    counts = frame["status"].value_counts().sort_index()
+    parts.append("<p>" + html.escape(", ".join(f"{n} {s}" for s, n in counts.items()) or
+                                     "no finished runs") + f" of {len(frame)} finished runs"
+                 + f"; swept: {html.escape(', '.join(fields) or '(repetitions only)')}.</p>")
+    if x is not None:
+        img = _figure(ok, x, groups)
+        if img is not None:
+            parts.append(f'<img alt="metrics against {html.escape(x)}" '
+                         f'src="data:image/png;base64,{img}">')
+    bad = frame[frame["status"] != "ok"]
+    if len(bad):
+        parts.append("<h2>Runs not ok</h2>")
+        cols = ["run_id", "status", "error", "stderr_tail"]
+        if "metrics.outcome.text" in bad.columns:  # what ended the run and when
+            cols.insert(2, "metrics.outcome.text")
+        parts.append(_table(bad[cols].assign(stderr_tail=bad["stderr_tail"].str[-300:])
+                            .rename(columns={"metrics.outcome.text": "outcome"})))
+    parts.append("<h2>Results</h2>")
+    cols = ["run_id", *fields, "repetition", "seed", "status"]
+    cols += [c for c in _TABLE_METRICS if c in frame.columns] + ["wall_time_s"]
+    table = frame[cols].rename(columns=lambda c: c.removeprefix("metrics."))
+    parts.append(_table(table))
+    page = (
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>"
+        f"<title>Sweep {html.escape(sweep_dir.name)}</title><style>"
+        "body{font-family:sans-serif;margin:1.5em}table{border-collapse:collapse;"
+        "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
+        "</style></head><body>" + "\n".join(parts) + "</body></html>\n"
+    )
+    out = sweep_dir / REPORT
+    rd.atomic_write_text(out, page)
+    return out
+
+
+def _table(frame: pd.DataFrame) -> str:
+    return frame.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}",
+                         escape=True, border=0)
