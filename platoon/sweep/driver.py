@@ -35,7 +35,7 @@ from platoon.sweep.store import (
     start_dir,
     write_results,
 )
-from platoon.sweep.worker import allow_runs, execute_run, kill_live
+from platoon.sweep.worker import allow_runs, child_env, execute_run, kill_live
 
 #: Seconds to wait for a Dask scheduler before refusing the address.
 SCHEDULER_TIMEOUT_S = 5.0
@@ -55,6 +55,9 @@ class SweepResult:
     ran : runs executed in this session.
     skipped : runs already finished and not redone.
     report : ``report.html`` when it was written.
+    wall_time_s : seconds the whole call took.
+    server_start_s : seconds the fork server took to start and import everything a run
+        needs (before the first run was dispatched); None when no server ran.
     """
 
     out_dir: Path
@@ -64,6 +67,7 @@ class SweepResult:
     skipped: int
     report: Path | None = None
     wall_time_s: float = 0.0
+    server_start_s: float | None = None
 
     @property
     def failed(self) -> int:
@@ -144,6 +148,7 @@ def run_sweep(
     quiet: bool = True,
     report: bool = True,
     allow_large: bool = False,
+    fork_server: bool = True,
 ) -> SweepResult:
     """Run (or resume) a sweep; the Python face of ``platoon sweep``.
 
@@ -160,6 +165,9 @@ def run_sweep(
     quiet : no progress bar and no summary.
     report : write ``report.html`` at the end.
     allow_large : run even runs whose resource estimate exceeds the limits.
+    fork_server : start local runs as forks of a pre-loaded server
+        (:mod:`platoon.sweep.server`) instead of a fresh interpreter each; the records are
+        the same either way (Dask tasks always start a fresh interpreter).
 
     Returns
     -------
@@ -178,6 +186,7 @@ def run_sweep(
     check_out_dir(out, sweep)
     rd.check_writable(out, "--out" if out_dir is not None else None)
     client = _connect(scheduler) if scheduler else None
+    server_start = None
     lock = None
     try:
         lock = lock_dir(out)
@@ -235,7 +244,8 @@ def run_sweep(
 
         try:
             if client is None:
-                _run_local(tasks, workers or _default_workers(), done)
+                server_start = _run_local(tasks, workers or _default_workers(), done,
+                                          fork_server)
             else:
                 _run_dask(client, tasks, done)
         finally:
@@ -254,7 +264,7 @@ def run_sweep(
     if report:
         html = _report(out)
     result = SweepResult(out, frame, counts, len(tasks), skipped, html,
-                         time.perf_counter() - t0)
+                         time.perf_counter() - t0, server_start)
     if not quiet:
         print(result.summary())
     return result
@@ -272,15 +282,18 @@ def _report(out: Path) -> Path | None:
         return None
 
 
-def _run_local(tasks: list[dict], workers: int, done) -> None:
+def _run_local(tasks: list[dict], workers: int, done, fork_server: bool = True) -> float | None:
+    """Run ``tasks`` on ``workers`` threads, each waiting on one child at a time; return the
+    fork server's start-up time (None without one)."""
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
     allow_runs()
+    server = _start_server(tasks) if fork_server and tasks else None
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="platoon-sweep")
     pending = {}
     try:
         for task in tasks:
-            pending[pool.submit(execute_run, task)] = task
+            pending[pool.submit(execute_run, task, server)] = task
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -292,7 +305,26 @@ def _run_local(tasks: list[dict], workers: int, done) -> None:
         raise
     finally:
         pool.shutdown(wait=True)
+        if server is not None:
+            server.close()
         allow_runs()
+    return server.start_s if server is not None else None
+
+
+def _start_server(tasks: list[dict]):
+    """The sweep's fork server, started and warmed before any run is dispatched (so no run
+    pays the imports); None, with a warning, when it cannot start (the runs then start a
+    fresh interpreter each, as Dask tasks do)."""
+    from platoon.sweep.server import ForkServer, ForkServerError, preload_for
+
+    try:
+        return ForkServer(preload_for([t["experiment"] for t in tasks]), child_env())
+    except ForkServerError as exc:
+        said = " ".join(exc.stderr.split())[-500:]
+        print(f"platoon: warning: the sweep's fork server {exc.reason}"
+              + (f" ({said})" if said else "") + "; each run starts a fresh interpreter",
+              file=sys.stderr)
+        return None
 
 
 def _run_dask(client, tasks: list[dict], done) -> None:
@@ -313,7 +345,7 @@ def _run_dask(client, tasks: list[dict], done) -> None:
                 status = "crashed" if type(exc).__name__ == "KilledWorker" else "failed"
                 record = {"status": status, "error": f"Dask task: {type(exc).__name__}: {exc}",
                           "stderr_tail": "", "returncode": None, "wall_time_s": None,
-                          "metrics": {}, "host": None}
+                          "metrics": {}, "host": None, "process": None}
             done(task, record)
     except BaseException:
         client.cancel([f for f, _ in futures.values()])

@@ -2,16 +2,28 @@
 
 Process model
 -------------
-Every run executes in a fresh interpreter, ``python -m platoon.sweep --child`` (the request as
-JSON on stdin; stdout/stderr to ``stdout.log``/``stderr.log`` in the run directory), started by
-:func:`execute_run`, which waits for it with the per-run timeout and turns its end into a
-record: exit 0 with ``metrics.json`` -> the run's own status (``ok``, ``collision``,
-``member-lost``...), an exception -> ``failed``, a signal or a silent exit -> ``crashed``, the
-timeout -> ``timeout`` (the child is killed).  Locally a thread pool of ``workers`` threads
-calls :func:`execute_run`; with ``--scheduler`` the same function is a Dask task on the
-cluster's workers (the run directories must then be on a file system the driver shares).  A
-child asks the kernel to kill it when its parent dies (``PR_SET_PDEATHSIG``), so a killed driver
-leaves no orphan runs behind.  The driver never imports libsumo.
+Every run executes in a process of its own, started by :func:`execute_run`, which waits for
+it with the per-run timeout and turns its end into a record: exit 0 with ``metrics.json`` ->
+the run's own status (``ok``, ``collision``, ``member-lost``...), an exception -> ``failed``
+(the child writes the exception's type and message to ``.tmp/error.json``), a signal or a
+silent exit -> ``crashed``, the timeout -> ``timeout`` (the child is killed: SIGTERM, then
+SIGKILL after 2 s).  The child's stdout/stderr go to ``stdout.log``/``stderr.log`` in its
+attempt directory and its temporary files (SUMO's) to ``.tmp/`` there.
+
+Two ways to start that process, same child, same record:
+
+- a fork of the sweep's pre-loaded fork server (:mod:`platoon.sweep.server`), when the
+  caller passes one: the local driver does, so a run starts in milliseconds instead of
+  paying ~1.2 s of imports;
+- a fresh interpreter, ``python -m platoon.sweep --child`` (the request as JSON on stdin):
+  Dask tasks (a Dask worker is a daemon process, and each task is independent), and any run
+  when the fork server is gone.
+
+Locally a thread pool of ``workers`` threads calls :func:`execute_run`; with ``--scheduler``
+the same function is a Dask task on the cluster's workers (the run directories must then be
+on a file system the driver shares).  A child asks the kernel to kill it when its parent (the
+server, or the caller) dies (``PR_SET_PDEATHSIG``), so a killed driver leaves no orphan runs
+behind.  The driver never imports libsumo.
 """
 
 from __future__ import annotations
@@ -26,13 +38,18 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from platoon import rundir as rd
 from platoon.errors import terminate_as_interrupt
 from platoon.sweep.store import CHILD_TMP, STDERR_LOG, STDOUT_LOG
 
+if TYPE_CHECKING:
+    from platoon.sweep.server import ForkServer
+
 STDERR_TAIL_CHARS = 4000
-_ERROR_MARK = "PLATOON-SWEEP-ERROR: "
+#: Where a child that failed writes its exception (type and message), in ``CHILD_TMP``.
+CHILD_ERROR = "error.json"
 
 _LIVE: set = set()
 _LIVE_LOCK = threading.Lock()
@@ -50,11 +67,13 @@ def _tail(path: Path, chars: int = STDERR_TAIL_CHARS) -> str:
         return ""
 
 
-def _error_line(stderr: str) -> str | None:
-    for line in reversed(stderr.splitlines()):
-        if line.startswith(_ERROR_MARK):
-            return line[len(_ERROR_MARK):]
-    return None
+def _child_error(attempt: Path) -> str | None:
+    """``Type: message`` of the exception a failed child wrote, or None."""
+    try:
+        err = json.loads((attempt / CHILD_TMP / CHILD_ERROR).read_text())
+        return f"{err['type']}: {err['message']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _flatten_metrics(metrics: dict, prefix: str = "metrics.") -> dict:
@@ -70,11 +89,20 @@ def _flatten_metrics(metrics: dict, prefix: str = "metrics.") -> dict:
     return out
 
 
-def _child_env(tmp: Path | None = None) -> dict:
-    """The environment of a run's child: this process's, with this very ``platoon`` package
-    first on ``PYTHONPATH`` (the child runs the code that launched it, whatever else is
-    installed) and, given ``tmp``, its temporary files (SUMO's) there, so that a killed
-    child leaves nothing in the system's temporary directory."""
+def child_env(tmp: Path | None = None) -> dict[str, str]:
+    """The environment of a run's child (or of the fork server): this process's, with this
+    very ``platoon`` package first on ``PYTHONPATH`` (the child runs the code that launched
+    it, whatever else is installed) and, given ``tmp``, its temporary files (SUMO's) there,
+    so that a killed child leaves nothing in the system's temporary directory.
+
+    Parameters
+    ----------
+    tmp : the child's temporary directory, or None (the server: each fork sets its own).
+
+    Returns
+    -------
+    dict
+    """
     env = dict(os.environ)
     if tmp is not None:
         env["TMPDIR"] = str(tmp)
@@ -84,8 +112,8 @@ def _child_env(tmp: Path | None = None) -> dict:
     return env
 
 
-def execute_run(task: dict) -> dict:
-    """Run one experiment in a fresh child interpreter and return its record.
+def execute_run(task: dict, server: ForkServer | None = None) -> dict:
+    """Run one experiment in a child process of its own and return its record.
 
     This is what a local worker thread and a Dask task both call.  The child writes the run
     directory ``task["attempt_dir"]``; its stdout/stderr go to ``stdout.log``/``stderr.log``
@@ -94,12 +122,15 @@ def execute_run(task: dict) -> dict:
     Parameters
     ----------
     task : dict with ``run_id``, ``attempt_dir``, ``experiment``, ``file``, ``timeout_s``.
+    server : a running fork server to fork the child from; without one (or when it has
+        stopped) the child is a fresh interpreter.
 
     Returns
     -------
     dict
         ``status``, ``error``, ``stderr_tail``, ``returncode``, ``wall_time_s``, ``metrics``
-        (flattened scalars of ``metrics.json``), ``host``.
+        (flattened scalars of ``metrics.json``), ``host``, ``process`` (how the child was
+        started: ``fork-server`` or ``interpreter``).
     """
     attempt = Path(task["attempt_dir"])
     attempt.mkdir(parents=True, exist_ok=True)
@@ -114,35 +145,31 @@ def execute_run(task: dict) -> dict:
     timeout = task.get("timeout_s")
     started = time.perf_counter()
     status, error, code = None, None, None
-    with open(attempt / STDOUT_LOG, "wb") as out, open(attempt / STDERR_LOG, "wb") as err:
-        with _LIVE_LOCK:
-            if _STOPPING.is_set():
-                raise RuntimeError("sweep is stopping")
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "platoon.sweep", "--child"],
-                stdin=subprocess.PIPE, stdout=out, stderr=err, start_new_session=True,
-                env=_child_env(attempt / CHILD_TMP),
-            )
-            _LIVE.add(proc)
+    proc = _start_child(request, attempt, server)
+    try:
         try:
-            try:
+            if server is not None and not isinstance(proc, subprocess.Popen):
+                proc.wait(timeout)
+            else:
                 proc.communicate(json.dumps(request).encode(), timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.terminate()  # lets the child remove its temporary files
+            try:
+                proc.wait(2.0)
             except subprocess.TimeoutExpired:
-                proc.terminate()  # lets the child remove its temporary files
-                try:
-                    proc.wait(2.0)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
-                status = "timeout"
-                error = f"killed after the per-run timeout of {timeout:g} s"
-            code = proc.returncode
-        finally:
-            with _LIVE_LOCK:
-                _LIVE.discard(proc)
-            if proc.poll() is None:  # pragma: no cover - interrupted while waiting
                 proc.kill()
                 proc.wait()
+            status = "timeout"
+            error = f"killed after the per-run timeout of {timeout:g} s"
+        code = proc.returncode
+        if getattr(proc, "lost", False):
+            status, error = "crashed", "the sweep's fork server ended while the run was in it"
+    finally:
+        with _LIVE_LOCK:
+            _LIVE.discard(proc)
+        if proc.poll() is None and not getattr(proc, "lost", False):
+            proc.kill()  # pragma: no cover - interrupted while waiting
+            proc.wait()
     wall = time.perf_counter() - started
     stderr = _tail(attempt / STDERR_LOG)
     if code != 0:
@@ -169,8 +196,8 @@ def execute_run(task: dict) -> dict:
             except ValueError:
                 sig = f"signal {-code}"
             status, error = "crashed", f"child process killed by {sig}"
-        elif code != 0 and _error_line(stderr) is not None:
-            status, error = "failed", _error_line(stderr)
+        elif code != 0 and _child_error(attempt) is not None:
+            status, error = "failed", _child_error(attempt)
         elif code == 0:
             status, error = "crashed", "child exited 0 without writing metrics.json"
         else:
@@ -183,11 +210,42 @@ def execute_run(task: dict) -> dict:
         "wall_time_s": wall,
         "metrics": metrics,
         "host": os.uname().nodename if hasattr(os, "uname") else "",
+        "process": "interpreter" if isinstance(proc, subprocess.Popen) else "fork-server",
     }
 
 
-def _die_with_parent(parent_pid: int | None) -> None:
-    """Ask the kernel to SIGKILL this process when its parent dies (Linux; best effort)."""
+def _start_child(request: dict, attempt: Path, server: ForkServer | None):
+    """Fork the run from ``server`` (when it is running) or spawn a fresh interpreter; the
+    handle is registered for :func:`kill_live`."""
+    from platoon.sweep.server import ForkServerError
+
+    with _LIVE_LOCK:
+        if _STOPPING.is_set():
+            raise RuntimeError("sweep is stopping")
+        proc = None
+        if server is not None:
+            try:
+                proc = server.fork(request)
+            except ForkServerError:
+                proc = None  # gone: this run (and the next) in a fresh interpreter
+        if proc is None:
+            with open(attempt / STDOUT_LOG, "wb") as out, open(attempt / STDERR_LOG, "wb") as err:
+                proc = subprocess.Popen(
+                    [sys.executable, "-m", "platoon.sweep", "--child"],
+                    stdin=subprocess.PIPE, stdout=out, stderr=err, start_new_session=True,
+                    env=child_env(attempt / CHILD_TMP),
+                )
+        _LIVE.add(proc)
+    return proc
+
+
+def die_with_parent(parent_pid: int | None) -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux; best effort).
+
+    Parameters
+    ----------
+    parent_pid : the expected parent; when it has already died, exit at once (status 70).
+    """
     if sys.platform.startswith("linux"):
         try:
             import ctypes
@@ -200,14 +258,23 @@ def _die_with_parent(parent_pid: int | None) -> None:
         os._exit(70)  # the parent died before we could arm the death signal
 
 
-def _child_main() -> int:
-    """Entry point of one run's child process: the request comes as JSON on stdin."""
-    request = json.loads(sys.stdin.buffer.read())
-    _die_with_parent(request.get("parent_pid"))
+def run_request(request: dict) -> int:
+    """Run one request in this (child) process; every failure becomes an exit status.
+
+    Parameters
+    ----------
+    request : ``run_id``, ``out`` (the attempt directory), ``file``, ``experiment``.
+
+    Returns
+    -------
+    int
+        0 when the run finished (``metrics.json`` written, whatever its physics), 1 when it
+        raised (traceback on stderr, type and message in ``.tmp/error.json``).
+    """
     terminate_as_interrupt()  # SIGTERM unwinds the run: SUMO's temporary files go
     try:
         from platoon.config import experiment_from_dict
-        from platoon.runner import simulate
+        from platoon.runner import simulate  # looked up now: a test hook may wrap it
 
         exp = experiment_from_dict(request["experiment"], file=request["file"])
         simulate(exp, Path(request["out"]), file=request["file"], quiet=True)
@@ -215,10 +282,62 @@ def _child_main() -> int:
         import traceback
 
         traceback.print_exc()
-        message = f"{type(exc).__name__}: {exc}".replace("\n", " ")
-        print(_ERROR_MARK + message, file=sys.stderr, flush=True)
+        sys.stderr.flush()
+        try:
+            rd.write_json(Path(request["out"]) / CHILD_TMP / CHILD_ERROR,
+                          {"type": type(exc).__name__,
+                           "message": str(exc).replace("\n", " ")})
+        except OSError:
+            pass
         return 1
     return 0
+
+
+def run_forked(request: dict, parent_pid: int) -> int:
+    """The body of a child forked by the fork server: become what a spawned run child is
+    (own session, death with the server, logs and temporary files in the attempt directory),
+    run the request, and return the exit status for ``os._exit``.
+
+    Parameters
+    ----------
+    request : as for :func:`run_request`.
+    parent_pid : the server's pid.
+
+    Returns
+    -------
+    int
+    """
+    import atexit
+    import tempfile
+
+    os.setsid()
+    die_with_parent(parent_pid)
+    attempt = Path(request["out"])
+    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+    for fd, name in ((1, STDOUT_LOG), (2, STDERR_LOG)):
+        log = os.open(attempt / name, flags, 0o666)
+        os.dup2(log, fd)
+        os.close(log)
+    tmp = str(attempt / CHILD_TMP)
+    os.environ["TMPDIR"] = tmp
+    tempfile.tempdir = tmp
+    code = run_request(request)
+    try:
+        atexit._run_exitfuncs()  # what an interpreter's exit would run (temporary files)
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # pragma: no cover
+                pass
+    return code
+
+
+def _child_main() -> int:
+    """Entry point of one run's spawned child process: the request comes as JSON on stdin."""
+    request = json.loads(sys.stdin.buffer.read())
+    die_with_parent(request.get("parent_pid"))
+    return run_request(request)
 
 
 def kill_live(grace_s: float = 2.0) -> None:

@@ -25,15 +25,21 @@ def _finished(out):
 
 
 def _children(pid: int) -> list[int]:
-    """Pids whose parent is ``pid`` (Linux /proc; empty elsewhere)."""
-    out = []
+    """Pids descending from ``pid`` — the fork server and the run it forked, or a spawned
+    run child (Linux /proc; empty elsewhere)."""
+    parents = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
+        parents[int(stat.parent.name)] = int(fields[1])
+    out, todo = [], [pid]
+    while todo:
+        parent = todo.pop()
+        kids = [p for p, pp in parents.items() if pp == parent]
+        out += kids
+        todo += kids
     return out
 
 
@@ -67,12 +73,13 @@ def test_kill_driver_and_resume(reference, standard_sweep, tmp_path):
         time.sleep(0.02)
     assert driver.poll() is None, driver.stderr.read().decode()
     running = _children(driver.pid)  # the run in progress (on Linux)
+    assert running or not Path("/proc").is_dir()  # the fork server (and its run)
     os.kill(driver.pid, signal.SIGKILL)
     driver.wait()
     driver.stderr.close()
     done = _finished(out)
     assert 2 <= done < 4
-    # the killed driver's child dies with it (PR_SET_PDEATHSIG): no orphan keeps writing
+    # the killed driver's children die with it (PR_SET_PDEATHSIG): no orphan keeps writing
     deadline = time.monotonic() + 10
     while any(_alive(p) for p in running) and time.monotonic() < deadline:
         time.sleep(0.05)
