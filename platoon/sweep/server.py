@@ -48,6 +48,11 @@ PRELOAD_SUMO = ("platoon.sumo", "platoon.sumo_setup", "platoon.road", "platoon.s
                 "libsumo", "sumolib")
 #: Modules a run that writes its report imports.
 PRELOAD_REPORT = ("platoon.report",)
+#: The server's command: without the working directory on ``sys.path`` (``-c`` puts it
+#: first), so that the ``platoon`` on ``PYTHONPATH`` — the driver's own — is the one served
+#: even when the sweep is started from another checkout.
+_SERVE = ("import sys; sys.path[:] = [p for p in sys.path if p not in ('', '.')]; "
+          "from platoon.sweep.server import serve; sys.exit(serve(sys.argv[1:]))")
 #: Seconds the driver waits for the server to finish its imports.
 START_TIMEOUT_S = 120.0
 #: Seconds between SIGTERM and SIGKILL when the server stops its children.
@@ -156,8 +161,7 @@ class ForkServer:
         t0 = time.perf_counter()
         self._err: IO[bytes] = tempfile.TemporaryFile()
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", "import sys; from platoon.sweep.server import serve; "
-             "sys.exit(serve(sys.argv[1:]))", str(os.getpid()), *preload],
+            [sys.executable, "-c", _SERVE, str(os.getpid()), *preload],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._err,
             start_new_session=True, env=env,
         )
@@ -173,10 +177,11 @@ class ForkServer:
             self.close()
             raise
         if ready is None or not ready.get("ready") or ready.get("threads") != 1:
+            reason = (_silence(self._proc, timeout_s) if ready is None else
+                      f"refused to serve ({ready})")
+            said = self.stderr()
             self.close()
-            raise ForkServerError(
-                _silence(self._proc, timeout_s) if ready is None else
-                f"refused to serve ({ready})", self.stderr())
+            raise ForkServerError(reason, said)
         self.ready = ready
         #: Seconds from spawning the server to its report that every import is done.
         self.start_s = time.perf_counter() - t0
@@ -320,8 +325,8 @@ def serve(argv: Sequence[str]) -> int:
     for name in argv[1:]:
         try:
             importlib.import_module(name)
-        except ImportError as exc:  # the child imports it (or fails) itself
-            missing.append(f"{name}: {exc}")
+        except Exception as exc:  # the child imports it (or fails) itself  # noqa: BLE001
+            missing.append(f"{name}: {type(exc).__name__}: {exc}")
     gc.collect()
     gc.freeze()  # children do not copy the pages of objects the collector would visit
     wake_r, wake_w = os.pipe()
@@ -403,7 +408,6 @@ class _Server:
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        gc.unfreeze()
 
     def reap(self) -> None:
         while self.ids:
