@@ -4,6 +4,8 @@ Runs the same sweep of 8 SUMO ``highway`` runs (3 protocols x seeds, N = 10, 180
 with ``--workers 1`` and ``--workers 2``, alternating, ``--rounds`` times each, into fresh
 directories; prints the median and min-max wall times and their ratio, checks that both give
 identical ``results.parquet`` (less wall times) and writes ``benchmarks/sweep_speedup.json``.
+Each sweep's wall time includes its fork server's start-up (``server_start_s``, printed),
+a fixed cost that no number of workers divides.
 
     python benchmarks/sweep_speedup.py [--rounds 2] [--runs 8]
 """
@@ -58,6 +60,7 @@ def main() -> None:
     protocols = ["compositional", "conventional"]
     reps = max(1, args.runs // len(protocols))
     times: dict[int, list[float]] = {1: [], 2: []}
+    starts: list[float] = []
     results: dict[int, pd.DataFrame] = {}
     with tempfile.TemporaryDirectory(prefix="platoon-speedup-") as tmp:
         tmp = Path(tmp)
@@ -71,6 +74,8 @@ def main() -> None:
                 res = run_sweep(sweep, out, workers=workers, quiet=True, report=False)
                 times[workers].append(time.perf_counter() - t0)
                 assert not res.failed, res.summary()
+                if res.server_start_s is not None:
+                    starts.append(res.server_start_s)
                 results[workers] = comparable(load_results(out)).sort_values("run_id")
     identical = results[1].reset_index(drop=True).equals(results[2].reset_index(drop=True))
     med = {w: statistics.median(ts) for w, ts in times.items()}
@@ -81,9 +86,13 @@ def main() -> None:
               f"max {max(times[w]):.1f})")
     print(f"  speedup 2 workers / 1 worker: {speedup:.2f}x (target >= 1.8x); "
           f"identical results: {identical}")
+    if starts:
+        print(f"  fork server start-up (in every sweep's time): median "
+              f"{statistics.median(starts):.1f} s (min {min(starts):.1f}, max {max(starts):.1f})")
     (HERE / "sweep_speedup.json").write_text(json.dumps(
         {"runs": len(protocols) * reps, "rounds": args.rounds, "times_s": times,
-         "median_s": med, "speedup": speedup, "identical_results": identical}, indent=2) + "\n")
+         "median_s": med, "speedup": speedup, "identical_results": identical,
+         "server_start_s": starts}, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import uuid
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from platoon import rundir as rd
 from platoon.errors import InputError
@@ -36,6 +36,9 @@ from platoon.sweep.store import (
     write_results,
 )
 from platoon.sweep.worker import allow_runs, child_env, execute_run, kill_live
+
+if TYPE_CHECKING:
+    from platoon.sweep.server import ForkServer
 
 #: Seconds to wait for a Dask scheduler before refusing the address.
 SCHEDULER_TIMEOUT_S = 5.0
@@ -186,7 +189,7 @@ def run_sweep(
     check_out_dir(out, sweep)
     rd.check_writable(out, "--out" if out_dir is not None else None)
     client = _connect(scheduler) if scheduler else None
-    server_start = None
+    server = None
     lock = None
     try:
         lock = lock_dir(out)
@@ -206,6 +209,8 @@ def run_sweep(
             elif run_dir.exists():
                 shutil.rmtree(run_dir)  # half-written by a killed driver or child
             todo.append(run)
+        if client is None and fork_server and todo:
+            server = _spawn_server(todo)  # imports while the driver writes the table
         write_results(out, plan, records)
         token = uuid.uuid4().hex[:8]
         tasks = [{
@@ -244,8 +249,8 @@ def run_sweep(
 
         try:
             if client is None:
-                server_start = _run_local(tasks, workers or _default_workers(), done,
-                                          fork_server)
+                server = _ready(server)
+                _run_local(tasks, workers or _default_workers(), done, server)
             else:
                 _run_dask(client, tasks, done)
         finally:
@@ -255,6 +260,8 @@ def run_sweep(
             for task in tasks:  # attempts left by an interruption
                 shutil.rmtree(task["attempt_dir"], ignore_errors=True)
     finally:
+        if server is not None:
+            server.close()
         if client is not None:
             client.close()
         if lock is not None:
@@ -264,7 +271,7 @@ def run_sweep(
     if report:
         html = _report(out)
     result = SweepResult(out, frame, counts, len(tasks), skipped, html,
-                         time.perf_counter() - t0, server_start)
+                         time.perf_counter() - t0, server.start_s if server else None)
     if not quiet:
         print(result.summary())
     return result
@@ -282,13 +289,12 @@ def _report(out: Path) -> Path | None:
         return None
 
 
-def _run_local(tasks: list[dict], workers: int, done, fork_server: bool = True) -> float | None:
-    """Run ``tasks`` on ``workers`` threads, each waiting on one child at a time; return the
-    fork server's start-up time (None without one)."""
+def _run_local(tasks: list[dict], workers: int, done, server=None) -> None:
+    """Run ``tasks`` on ``workers`` threads, each waiting on one child at a time (forked
+    from ``server`` when given)."""
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
     allow_runs()
-    server = _start_server(tasks) if fork_server and tasks else None
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="platoon-sweep")
     pending = {}
     try:
@@ -305,20 +311,27 @@ def _run_local(tasks: list[dict], workers: int, done, fork_server: bool = True) 
         raise
     finally:
         pool.shutdown(wait=True)
-        if server is not None:
-            server.close()
         allow_runs()
-    return server.start_s if server is not None else None
 
 
-def _start_server(tasks: list[dict]):
-    """The sweep's fork server, started and warmed before any run is dispatched (so no run
-    pays the imports); None, with a warning, when it cannot start (the runs then start a
+def _spawn_server(runs: list) -> ForkServer:
+    """The sweep's fork server, spawned now (it imports what ``runs`` need meanwhile)."""
+    from platoon.sweep.server import ForkServer, preload_for
+
+    return ForkServer(preload_for([r.experiment for r in runs]), child_env(), wait=False)
+
+
+def _ready(server: ForkServer | None) -> ForkServer | None:
+    """``server`` once it has imported everything, before any run is dispatched (so no run
+    pays the imports); None, with a warning, when it cannot serve (the runs then start a
     fresh interpreter each, as Dask tasks do)."""
-    from platoon.sweep.server import ForkServer, ForkServerError, preload_for
+    from platoon.sweep.server import ForkServerError
 
+    if server is None:
+        return None
     try:
-        return ForkServer(preload_for([t["experiment"] for t in tasks]), child_env())
+        server.wait_ready()
+        return server
     except ForkServerError as exc:
         said = " ".join(exc.stderr.split())[-500:]
         print(f"platoon: warning: the sweep's fork server {exc.reason}"

@@ -55,6 +55,8 @@ _SERVE = ("import sys; sys.path[:] = [p for p in sys.path if p not in ('', '.')]
           "from platoon.sweep.server import serve; sys.exit(serve(sys.argv[1:]))")
 #: Seconds the driver waits for the server to finish its imports.
 START_TIMEOUT_S = 120.0
+#: Seconds a SIGKILLed child has to be reported ended before its server is killed.
+KILL_WAIT_S = 10.0
 #: Seconds between SIGTERM and SIGKILL when the server stops its children.
 STOP_GRACE_S = 2.0
 
@@ -138,7 +140,11 @@ class ForkedChild:
         self.send_signal(signal.SIGTERM)
 
     def kill(self) -> None:
+        """SIGKILL the child; a server that does not report its end within
+        :data:`KILL_WAIT_S` is killed itself (the kernel then kills its children)."""
         self.send_signal(signal.SIGKILL)
+        if not self._ended.wait(KILL_WAIT_S):
+            self._server.abort()
 
 
 class ForkServer:
@@ -148,17 +154,17 @@ class ForkServer:
     ----------
     preload : modules the server imports before it reports ready.
     env : the server's environment (its children inherit it, ``TMPDIR`` aside).
-    timeout_s : seconds to wait for the server to be ready.
+    wait : wait here for the server to be ready (else call :meth:`wait_ready` before
+        :meth:`fork`; the driver does other work while the server imports).
 
     Raises
     ------
     ForkServerError
-        The server did not report ready (an import failed, it died, it took too long).
+        With ``wait``: the server did not report ready (it died, or took too long).
     """
 
-    def __init__(self, preload: Sequence[str], env: dict[str, str],
-                 timeout_s: float = START_TIMEOUT_S):
-        t0 = time.perf_counter()
+    def __init__(self, preload: Sequence[str], env: dict[str, str], *, wait: bool = True):
+        self._t0 = time.perf_counter()
         self._err: IO[bytes] = tempfile.TemporaryFile()
         self._proc = subprocess.Popen(
             [sys.executable, "-c", _SERVE, str(os.getpid()), *preload],
@@ -169,8 +175,26 @@ class ForkServer:
         self._lock = threading.Lock()
         self._children: dict[int, ForkedChild] = {}
         self._next = 0
-        self._alive = True
+        self._alive = False  # until ready
+        self._reader: threading.Thread | None = None
+        #: The server's ready report (``pid``, ``missing`` preloads, ``threads``).
         self.ready: dict[str, Any] = {}
+        #: Seconds from spawning the server to its report that every import is done.
+        self.start_s: float | None = None
+        if wait:
+            self.wait_ready()
+
+    def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> None:
+        """Wait until the server has imported everything and may fork.
+
+        Raises
+        ------
+        ForkServerError
+            It died, took longer than ``timeout_s`` or is not safe to fork (the server is
+            then stopped).
+        """
+        if self.ready:
+            return
         try:
             ready = _read_line(self._proc.stdout, timeout_s)
         except BaseException:  # SIGTERM/SIGINT of the driver while the server starts
@@ -183,8 +207,8 @@ class ForkServer:
             self.close()
             raise ForkServerError(reason, said)
         self.ready = ready
-        #: Seconds from spawning the server to its report that every import is done.
-        self.start_s = time.perf_counter() - t0
+        self.start_s = time.perf_counter() - self._t0
+        self._alive = True
         self._reader = threading.Thread(target=self._read, name="platoon-forkserver",
                                         daemon=True)
         self._reader.start()
@@ -252,10 +276,19 @@ class ForkServer:
         for child in lost:  # the kernel kills them with the server (PR_SET_PDEATHSIG)
             child._end(None, lost=True)
 
+    def abort(self) -> None:
+        """Kill the server now; every child still running dies with it and is reported
+        lost."""
+        self._alive = False
+        self._proc.kill()
+
     def close(self, timeout_s: float = 10.0) -> None:
         """Stop the server: it stops any child still running (SIGTERM, then SIGKILL) and
-        exits; killed when it does not within ``timeout_s``."""
+        exits; killed when it does not within ``timeout_s``, or at once while it is still
+        importing (it has no children then)."""
         self._alive = False
+        if not self.ready and self._proc.poll() is None:
+            self._proc.kill()
         try:
             self._proc.stdin.close()
         except OSError:  # pragma: no cover - already broken
@@ -265,9 +298,8 @@ class ForkServer:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
-        reader = getattr(self, "_reader", None)
-        if reader is not None:
-            reader.join(timeout_s)
+        if self._reader is not None:
+            self._reader.join(timeout_s)
         if self._proc.stdout is not None:
             self._proc.stdout.close()
         self._err.close()

@@ -162,7 +162,7 @@ def execute_run(task: dict, server: ForkServer | None = None) -> dict:
             status = "timeout"
             error = f"killed after the per-run timeout of {timeout:g} s"
         code = proc.returncode
-        if getattr(proc, "lost", False):
+        if status is None and getattr(proc, "lost", False):
             status, error = "crashed", "the sweep's fork server ended while the run was in it"
     finally:
         with _LIVE_LOCK:
