@@ -101,3 +101,34 @@ def test_a_dead_server_costs_only_the_run_inside_it(tmp_path, monkeypatch):
     record = execute_run(task(other), server)
     assert record["status"] == "ok" and record["process"] == "interpreter"
     server.close()
+
+
+def test_a_wedged_server_cannot_hang_a_timed_out_run(tmp_path, monkeypatch):
+    """A server that stops answering (SIGSTOP here) is killed when the timed-out run's
+    SIGKILL goes unreported; the run is recorded as a timeout, its child dies."""
+    import platoon.sweep.server as server_mod
+
+    monkeypatch.setattr(server_mod, "KILL_WAIT_S", 1.0)
+    sweep = load_sweep(write(tmp_path, FOUR))
+    hang = sweep.runs[0]
+    inject_faults(monkeypatch, f"hang:{hang.run_id}")
+    server = ForkServer(preload_for([hang.experiment]), child_env())
+    task = {"run_id": hang.run_id, "attempt_dir": str(tmp_path / f".attempt-{hang.run_id}"),
+            "experiment": hang.experiment, "file": "sweep.toml", "timeout_s": 3.0}
+    got: dict = {}
+    thread = threading.Thread(target=lambda: got.update(execute_run(task, server)))
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not _children(server.ready["pid"]):
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    (child,) = _children(server.ready["pid"])
+    os.kill(server.ready["pid"], signal.SIGSTOP)
+    thread.join(30)
+    assert not thread.is_alive()
+    assert got["status"] == "timeout" and "per-run timeout of 3 s" in got["error"]
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child)
+    server.close()
