@@ -227,9 +227,14 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from platoon.sweep import run_sweep_cli
+    """0 when every run finished (whatever its physics), 1 when some failed, timed out or
+    crashed (they can be redone with ``--retry-failed``)."""
+    from platoon.sweep import run_sweep
 
-    return run_sweep_cli(args)
+    result = run_sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
+                       timeout_s=args.timeout, retry_failed=args.retry_failed,
+                       quiet=args.quiet, allow_large=args.allow_large)
+    return 1 if result.failed else 0
 
 
 COMMANDS = {

@@ -713,7 +713,7 @@ def build_reports(paths: Sequence[str | Path]) -> list[Path]:
     """(Re)build reports for ``platoon report DIR...``.
 
     Each path is a sweep directory (``results.parquet``: handed to
-    ``platoon.sweep_report.write_sweep_report``), a run directory (run report) or a directory
+    ``platoon.sweep.report.write_sweep_report``), a run directory (run report) or a directory
     of runs, ``DIR/runs/<label>/`` or ``DIR/<label>/`` (comparison report in ``DIR``).
     """
     written = []
@@ -725,7 +725,7 @@ def build_reports(paths: Sequence[str | Path]) -> list[Path]:
             )
         if (path / "results.parquet").is_file():
             try:
-                from platoon.sweep_report import write_sweep_report
+                from platoon.sweep.report import write_sweep_report
             except ImportError:
                 raise InputError(
                     "sweep reports are not available in this version", file=str(path)

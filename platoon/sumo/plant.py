@@ -718,7 +718,7 @@ class SumoPlant(Plant):
         return snap
 
     def _change_lanes(self, libsumo: object, x: np.ndarray) -> None:
-        """Lane changes the route needs (:attr:`platoon.road.Road.lane_changes`), as a unit.
+        """Lane changes the route needs (:attr:`platoon.sumo.network.Road.lane_changes`), as a unit.
 
         On an edge where the platoon must change lanes, every member still to change does so
         at the same step once all of them are on that edge, or once the leader is within

@@ -136,7 +136,7 @@ class SumoSetup:
     lane : int or None
         Lane index on the route's first edge; ``None``: chosen from the connections (the
         rightmost lane from which the route is driven without a lane change). The lanes along
-        the route follow the connections (:func:`platoon.road.choose_lanes`).
+        the route follow the connections (:func:`platoon.sumo.network.choose_lanes`).
     lengths_m, min_gap_m, accel_max_mps2, decel_max_mps2
         Per-member vehicle length, common minGap, and acceleration limits (positive).
     initial_positions_m : ndarray (N,)

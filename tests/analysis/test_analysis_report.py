@@ -195,9 +195,9 @@ def test_build_reports_dispatch(tmp_path, monkeypatch, lti):
     sweep = tmp_path / "sweep"
     sweep.mkdir()
     (sweep / "results.parquet").write_bytes(b"")
-    fake = types.ModuleType("platoon.sweep_report")
+    fake = types.ModuleType("platoon.sweep.report")
     fake.write_sweep_report = lambda d: d / "report.html"
-    monkeypatch.setitem(sys.modules, "platoon.sweep_report", fake)
+    monkeypatch.setitem(sys.modules, "platoon.sweep.report", fake)
     assert build_reports([sweep]) == [sweep / "report.html"]
 
 

@@ -116,7 +116,7 @@ def _readable_results(sweep_dir: Path) -> None:
     if not (sweep_dir / "plan.json").is_file():
         raise InputError(f"is not a readable Parquet file ({reason}) and there is no plan.json "
                          "to rebuild it from; rerun the sweep", file=str(results))
-    from platoon.sweep import write_results
+    from platoon.sweep.store import write_results
 
     try:
         frame = write_results(sweep_dir)
