@@ -1,13 +1,149 @@
-"""``platoon compare``: the same experiment under several protocols, one comparison report."""
+"""``platoon compare``: the same experiment under several protocols, one comparison report.
+
+Where the machine has two cores and ``fork``, the runs simulate in worker processes forked
+before any SUMO starts (:class:`Workers`), two at a time, and each run's report and the
+comparison's figures are drawn there as soon as their runs are done; this process only
+orchestrates and writes the comparison's HTML. Issue 16: done one after the other in one
+process, the report drawing had been three quarters of the main job.
+"""
 
 from __future__ import annotations
 
 import difflib
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from platoon.config import CONTROLLER_NAMES, load_experiment
+from platoon.config import CONTROLLER_NAMES, Experiment, load_experiment
 from platoon.errors import InputError
-from platoon.runner import simulate, with_protocol
+from platoon.runner import RunResult, simulate, with_protocol
+
+#: Worker processes of a comparison (the project's machine has 2 cores).
+WORKERS = 2
+#: How long the workers may take to be forked [s] (then each draws on regardless).
+WORKER_START_TIMEOUT_S = 30.0
+
+
+class Workers:
+    """Processes that simulate a comparison's runs and draw its reports.
+
+    All are forked at once when this is made, from a process that has not started SUMO
+    (libsumo holds one simulation per process, and a forked child of a process that ran
+    SUMO is corrupt): a barrier holds each until all exist, so none is forked later. Each
+    runs its simulations one after another, as ``platoon compare`` did in one process, and
+    never forks. SIGINT is left to this process; :meth:`stop` sends each worker SIGTERM,
+    which interrupts a running simulation as Ctrl-C interrupts ``platoon run`` (SUMO closed,
+    its temporary files and the partial run files removed).
+
+    Parameters
+    ----------
+    n : int
+        Number of processes.
+    """
+
+    def __init__(self, n: int) -> None:
+        ctx = multiprocessing.get_context("fork")
+        before = set(multiprocessing.active_children())
+        started = ctx.Barrier(n)
+        self.pool: Executor = ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker,
+                                                  initargs=(started, os.getpid()))
+        for _ in range(n):  # each blocks a worker until all are forked
+            self.pool.submit(_warm_up)
+        self._children = set(multiprocessing.active_children()) - before
+
+    def stop(self) -> None:
+        """Interrupt every running task, drop the queued ones, wait for the workers to end."""
+        for child in self._children:
+            if child.is_alive():
+                child.terminate()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True)
+
+
+def workers() -> Workers | None:
+    """:data:`WORKERS` worker processes, or None (all in this process) where the machine has
+    one core or no ``fork``. What every worker needs besides libsumo is loaded first, once,
+    and inherited (loaded in each worker it cost 1-2 s of CPU apiece)."""
+    n = min(WORKERS, os.cpu_count() or 1)
+    if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    _preload()
+    return Workers(n)
+
+
+def _preload() -> None:
+    """Import the analysis, the report and matplotlib, and draw one small figure (fonts)."""
+    import io
+
+    import pyarrow.parquet  # noqa: F401
+    from matplotlib.figure import Figure
+
+    import platoon.analysis  # noqa: F401
+    import platoon.report  # noqa: F401
+
+    fig = Figure(figsize=(1.0, 1.0))
+    ax = fig.subplots()
+    ax.plot([0.0, 1.0])
+    ax.set_xlabel("t [s]")
+    fig.savefig(io.BytesIO(), format="png", dpi=10)
+
+
+_started = None  # the start barrier, inherited by each worker
+_busy = False  # a worker is running a task
+
+
+def _init_worker(started, parent: int) -> None:
+    global _started
+    _started = started
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the parent, which stops us
+    signal.signal(signal.SIGTERM, _terminated)
+
+    def orphaned() -> None:  # the parent was killed (SIGKILL): end, do not linger
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=orphaned, daemon=True).start()
+
+
+def _terminated(signum, frame) -> None:
+    if _busy:
+        raise KeyboardInterrupt  # the task cleans up (SUMO closed, partial files removed)
+    os._exit(0)
+
+
+def _task(fn, *args):
+    global _busy
+    _busy = True
+    try:
+        return fn(*args)
+    finally:
+        _busy = False
+
+
+def _warm_up() -> None:
+    """Hold this worker until every worker is forked."""
+    _started.wait(WORKER_START_TIMEOUT_S)
+
+
+def _simulate(variant: Experiment, run_dir: Path, file: str, quiet: bool):
+    """One run (its report drawn separately), and what the reports draw of it: read once,
+    for its own report and the comparison."""
+    from platoon.analysis import load_run
+    from platoon.report import _view, with_empirical_gamma
+
+    res = simulate(variant, run_dir, file=file, quiet=quiet, report=False)
+    return res, with_empirical_gamma(_view(load_run(res.path)))
+
+
+def _submit(pool: Executor, fn, *args) -> Future:
+    return pool.submit(_task, fn, *args)
 
 
 def compare(
@@ -29,7 +165,7 @@ def compare(
     import shutil
 
     from platoon.cli import _out_dir, replacing, swap_in
-    from platoon.preflight import blame_user, check_run
+    from platoon.preflight import check_run
 
     bad = [p for p in protocols if p not in CONTROLLER_NAMES]
     if bad or not protocols:
@@ -48,29 +184,87 @@ def compare(
     for variant in variants:
         check_run(variant, str(experiment), allow_large=allow_large)
     target, swap = replacing(out, overwrite)
+    team = workers()
     try:
-        run_dirs = []
-        for p, variant in zip(protocols, variants, strict=True):
-            try:
-                res = simulate(variant, target / "runs" / p, file=str(experiment),
-                               quiet=quiet)
-            except InputError as exc:
-                raise blame_user(exc, variant, str(experiment)) from None
-            run_dirs.append(res.path)
-            if not quiet:
-                from platoon.analysis import run_outcome
-                from platoon.config import to_dict
-
-                outcome = run_outcome(res.metrics, to_dict(exp), res.events)
-                print(f"{p}: {res.status}. {outcome['text']}")
-        from platoon.report import write_comparison_report
-
-        report = write_comparison_report(run_dirs, target, labels=protocols, title=exp.name)
+        if team is None:
+            report = _compare_here(protocols, variants, target, str(experiment), exp, quiet)
+        else:
+            report = _compare_in(team, protocols, variants, target, str(experiment), exp,
+                                 quiet)
     except BaseException:
+        if team is not None:  # no worker writes on into what is removed
+            team.stop()
         if swap:
             shutil.rmtree(target, ignore_errors=True)
         raise
+    finally:
+        if team is not None:
+            team.close()
     if swap:
         swap_in(target, out)
         report = out / report.relative_to(target)
+    return report
+
+
+def _announce(p: str, res: RunResult, exp: Experiment) -> None:
+    from platoon.analysis import run_outcome
+    from platoon.config import to_dict
+
+    outcome = run_outcome(res.metrics, to_dict(exp), res.events)
+    print(f"{p}: {res.status}. {outcome['text']}")
+
+
+def _compare_here(protocols, variants, target: Path, file: str, exp: Experiment,
+                  quiet: bool) -> Path:
+    """Every run and report in this process, one after the other."""
+    from platoon.preflight import blame_user
+    from platoon.report import write_comparison_report
+
+    run_dirs = []
+    for p, variant in zip(protocols, variants, strict=True):
+        try:
+            res = simulate(variant, target / "runs" / p, file=file, quiet=quiet)
+        except InputError as exc:
+            raise blame_user(exc, variant, file) from None
+        run_dirs.append(res.path)
+        if not quiet:
+            _announce(p, res, exp)
+    return write_comparison_report(run_dirs, target, labels=protocols, title=exp.name)
+
+
+def _compare_in(team: Workers, protocols, variants, target: Path, file: str,
+                exp: Experiment, quiet: bool) -> Path:
+    """The runs simulated by the workers, two at a time; the figures of each run's report
+    drawn by them, one per task, as soon as its run is done, then the comparison's, which
+    this process draws too (:func:`platoon.report.draw`). This process writes the HTML."""
+    from platoon.preflight import blame_user
+    from platoon.report import (
+        _write_run_report,
+        collect,
+        run_report_jobs,
+        write_comparison_report,
+    )
+
+    pool = team.pool
+    runs = {_submit(pool, _simulate, v, target / "runs" / p, file, quiet): k
+            for k, (p, v) in enumerate(zip(protocols, variants, strict=True))}
+    done: dict[int, tuple[RunResult, object]] = {}
+    figures = {}  # run -> (jobs, futures) of its report's figures
+    for fut in as_completed(runs):
+        k = runs[fut]
+        try:
+            done[k] = fut.result()
+        except InputError as exc:
+            raise blame_user(exc, variants[k], file) from None
+        if variants[k].output.report:
+            jobs = run_report_jobs(done[k][1])
+            figures[k] = (jobs, [pool.submit(job) for job in jobs])
+    if not quiet:
+        for k, p in enumerate(protocols):
+            _announce(p, done[k][0], exp)
+    views = [done[k][1] for k in range(len(protocols))]
+    report = write_comparison_report([v.run.path for v in views], target, labels=protocols,
+                                     title=exp.name, views=views, executor=pool)
+    for k, (jobs, futures) in figures.items():
+        _write_run_report(views[k].run, views[k], collect(futures, jobs))
     return report

@@ -7,25 +7,29 @@
 * :func:`build_reports` - ``platoon report DIR...``.
 
 Reports read only the run directory files (:func:`platoon.analysis.load_run`).
+
+matplotlib is imported where a figure is drawn, not with this module: ``platoon compare``
+draws its figures in worker processes, and the process that simulates and writes the HTML
+never loads it (issue 16).
 """
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import io
 import os
 import tempfile
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
 import numpy as np
 import pandas as pd
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
 
 from platoon.analysis import (
     Run,
@@ -45,6 +49,10 @@ from platoon.frequency import (
     sup_gamma_for_config,
     trusted,
 )
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 REPORT = "report.html"
 METRICS_CSV = "metrics.csv"
@@ -82,15 +90,43 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
+#: Figure width [inch] (600 px at :data:`DPI`).
+FIGURE_WIDTH_IN = 7.5
+#: Resolution of the embedded PNGs [dots per inch].
+DPI = 80
+#: Fixed margins of every figure [inch]: room for the tick labels and axis labels on the
+#: left and at the bottom, a panel title above each panel of a stacked figure. A fixed
+#: layout instead of matplotlib's constrained layout, which measured every tick label of
+#: every axes before drawing: 40-50 % of a report's drawing time (issue 16).
+MARGIN_LEFT_IN, MARGIN_RIGHT_IN, MARGIN_BOTTOM_IN, MARGIN_TOP_IN = 0.85, 0.2, 0.55, 0.12
+#: Height of a panel title and the gap between stacked panels [inch].
+TITLE_IN, PANEL_GAP_IN = 0.28, 0.1
+
+
+def _fixed_layout(fig: Figure, rows: int = 1, titled: bool = False) -> None:
+    """Place ``rows`` stacked axes within the fixed margins (panel titles when ``titled``)."""
+    w, h = fig.get_size_inches()
+    top = MARGIN_TOP_IN + (TITLE_IN if titled else 0.0)
+    gap = PANEL_GAP_IN + (TITLE_IN if titled else 0.0)
+    axes_h = (h - top - MARGIN_BOTTOM_IN - (rows - 1) * gap) / rows
+    fig.subplots_adjust(left=MARGIN_LEFT_IN / w, right=1 - MARGIN_RIGHT_IN / w,
+                        bottom=MARGIN_BOTTOM_IN / h, top=1 - top / h, hspace=gap / axes_h)
+
+
 def _subplots(rows: int, height: float, **kw: Any) -> tuple[Figure, Any]:
-    """A figure outside pyplot (no global backend state; rendered by Agg on savefig)."""
-    fig = Figure(figsize=(7.5, height), layout="constrained")
-    return fig, fig.subplots(rows, 1, squeeze=False, **kw)
+    """A figure outside pyplot (no global backend state; rendered by Agg on savefig) of
+    ``rows`` titled panels stacked in the fixed layout."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(FIGURE_WIDTH_IN, height))
+    axes = fig.subplots(rows, 1, squeeze=False, **kw)
+    _fixed_layout(fig, rows, titled=True)
+    return fig, axes
 
 
 def _png(fig: Figure) -> str:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
+    fig.savefig(buf, format="png", dpi=DPI)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
@@ -134,6 +170,17 @@ class _View:
     speeds: pd.DataFrame
     gamma_vehicles: list[int]
     gamma_input: pd.DataFrame
+    #: :func:`platoon.frequency.empirical_gamma` of ``gamma_input`` when computed already
+    #: (:func:`with_empirical_gamma`: a comparison draws it in two reports).
+    empirical: pd.DataFrame | None = field(default=None, compare=False)
+
+
+def with_empirical_gamma(view: _View) -> _View:
+    """``view`` carrying its empirical |Gamma| estimate (unchanged when there is none)."""
+    try:
+        return dataclasses.replace(view, empirical=empirical_gamma(view.gamma_input))
+    except InputError:  # drawn as "no spectrum" where the plot asks again
+        return view
 
 
 def _metrics_of(run: Run) -> dict[str, Any]:
@@ -226,13 +273,46 @@ def cut_in_windows(events: pd.DataFrame, end_s: float) -> list[tuple[str, str, f
     return out
 
 
+def _viridis():
+    import matplotlib
+
+    return matplotlib.colormaps["viridis"]
+
+
+def _plain_log_labels(*axes: Any) -> None:
+    """Tick labels of log axes as plain numbers (0.4, 1, 10) instead of matplotlib's
+    mathtext (4x10^-1, 10^0): the same ticks and values, without typesetting TeX for each
+    label, which took a third of a log plot's drawing time (issue 16)."""
+    from matplotlib.ticker import LogFormatter
+
+    class Plain(LogFormatter):
+        """matplotlib's choice of which log ticks to label, each label written ``%g``."""
+
+        def __call__(self, x, pos=None):
+            return f"{x:g}" if super().__call__(x, pos) else ""
+
+    for axis in axes:
+        axis.set_major_formatter(Plain())
+        axis.set_minor_formatter(Plain(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
+
+
+def _sparse_minor_ticks(*axes: Any) -> None:
+    """Minor ticks (and grid lines) of log axes at 2 and 5 times each power of ten, not at
+    every integer multiple: the 1-2-5 grid still reads off a log scale, with a third of the
+    tick objects, which matplotlib builds one by one (issue 16)."""
+    from matplotlib.ticker import LogLocator
+
+    for axis in axes:
+        axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+
+
 def _plot_errors(view: _View, ax: Axes) -> None:
     wide = view.errors
     end = float(wide.index.max()) if len(wide) else 0.0
     for k, (_, _, t0, t1) in enumerate(cut_in_windows(view.run.events, end)):
         ax.axvspan(t0, t1, color="tab:red", alpha=0.12, lw=0,
                    label="stranger in a gap (cut-in)" if k == 0 else None)
-    cmap = matplotlib.colormaps["viridis"]
+    cmap = _viridis()
     cols = [c for c in wide.columns if c >= 1]
     for k, v in enumerate(cols):
         ax.plot(
@@ -253,6 +333,7 @@ def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]]) -> None:
         i, p = _peaks(metrics)
         g = metrics["string_stability"]["growth"]["class"]
         ax.semilogy(i, np.maximum(p, 1e-9), "o-", label=f"{label} ({g})")
+    _plain_log_labels(ax.yaxis)
     ax.set(xlabel="vehicle index i", ylabel="peak |e_i| [m] (log)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
@@ -281,7 +362,7 @@ def _plot_heatmap(view: _View, ax: Axes, vmax: float | None = None) -> None:
 
 def _plot_speeds(view: _View, ax: Axes) -> None:
     wide = view.speeds
-    cmap = matplotlib.colormaps["viridis"]
+    cmap = _viridis()
     for k, v in enumerate(wide.columns):
         ax.plot(
             wide.index,
@@ -310,7 +391,8 @@ def _gamma_withheld(view: _View) -> list[str]:
 def _plot_gamma(view: _View, ax: Axes) -> str:
     """Empirical |Gamma_i| (coherent points bold) with the analytic curves when LTI."""
     try:
-        emp = empirical_gamma(view.gamma_input)
+        emp = view.empirical if view.empirical is not None else empirical_gamma(
+            view.gamma_input)
     except InputError as exc:
         ax.text(0.5, 0.5, f"no spectrum: {exc}", ha="center", transform=ax.transAxes)
         return "empirical |Gamma| unavailable"
@@ -318,7 +400,7 @@ def _plot_gamma(view: _View, ax: Axes) -> str:
     if emp.empty:
         ax.text(0.5, 0.5, "no pair of followers to compare", ha="center", transform=ax.transAxes)
         return "empirical |Gamma| needs at least two followers"
-    cmap = matplotlib.colormaps["viridis"]
+    cmap = _viridis()
     vehicles = sorted(emp["vehicle"].unique())
     fmax = float(emp["frequency_hz"].max()) if len(emp) else 1.0
     omega = 2 * np.pi * np.logspace(np.log10(fmax) - 3, np.log10(fmax), 400)
@@ -326,15 +408,21 @@ def _plot_gamma(view: _View, ax: Axes) -> str:
     ana = None if withheld else analytic_gamma_for_config(view.run.config, omega)
     if ana is None and not withheld:
         withheld = ["no analytic model for this configuration"]
+    ax.set_xscale("log")  # once: every loglog call would set both scales anew
+    ax.set_yscale("log")
     for k, v in enumerate(vehicles):
         color = cmap(k / max(1, len(vehicles) - 1))
         d = emp[emp["vehicle"] == v]
-        ax.loglog(d["frequency_hz"], d["gain"], ".", color=color, alpha=0.12, ms=3)
+        ax.plot(d["frequency_hz"].to_numpy(), d["gain"].to_numpy(), ".", color=color,
+                alpha=0.12, ms=3)
         ok = d[trusted(d, COHERENCE_MIN)]
-        ax.loglog(ok["frequency_hz"], ok["gain"], "o", color=color, ms=3.5, label=f"Γ{v} emp.")
+        ax.plot(ok["frequency_hz"].to_numpy(), ok["gain"].to_numpy(), "o", color=color,
+                ms=3.5, label=f"Γ{v} emp.")
         if ana is not None and v - 1 < ana.shape[0]:
-            ax.loglog(omega / (2 * np.pi), np.abs(ana[v - 1]), "-", color=color, lw=1.2)
+            ax.plot(omega / (2 * np.pi), np.abs(ana[v - 1]), "-", color=color, lw=1.2)
     ax.axhline(1.0, color="k", ls="--", lw=0.8)
+    _plain_log_labels(ax.xaxis, ax.yaxis)
+    _sparse_minor_ticks(ax.xaxis, ax.yaxis)
     ax.set(xlabel="frequency [Hz]", ylabel="|Γ_i(jω)| = |E_i/E_{i-1}|")
     ax.grid(alpha=0.3, which="both")
     if len(vehicles) <= 10 and ax.get_legend_handles_labels()[0]:
@@ -357,9 +445,12 @@ def _plot_gamma(view: _View, ax: Axes) -> str:
     return note
 
 
-def _figure(plot, *args, size=(7.5, 3.6)) -> tuple[str, Any]:
-    fig = Figure(figsize=size, layout="constrained")
+def _figure(plot, *args, size=(FIGURE_WIDTH_IN, 3.6)) -> tuple[str, Any]:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size)
     ax = fig.subplots()
+    _fixed_layout(fig)
     out = plot(*args, ax) if plot is not _plot_peaks else plot(ax, *args)
     return _png(fig), out
 
@@ -389,7 +480,58 @@ def write_run_report(run_dir: str | Path) -> Path:
         The report's path.
     """
     run = load_run(run_dir)
-    view = _view(run)
+    return _write_run_report(run, _view(run))
+
+
+Job = Callable[[], Any]
+
+
+def draw(jobs: Sequence[Job], executor: Executor | None = None) -> list[Any]:
+    """Every job's result, in order: the figures of a report, drawn in this process, or by
+    ``executor`` while this process draws the jobs that no worker has started yet.
+
+    Parameters
+    ----------
+    jobs : sequence of callables without arguments (picklable for a process executor)
+    executor : concurrent.futures.Executor, optional
+
+    Returns
+    -------
+    list
+    """
+    if executor is None:
+        return [job() for job in jobs]
+    return collect([executor.submit(job) for job in jobs], jobs)
+
+
+def collect(futures: Sequence[Any], jobs: Sequence[Job]) -> list[Any]:
+    """The results of ``futures`` (submitted ``jobs``), this process drawing, from the last,
+    every job that no worker has started (a cancelled future is one nobody runs)."""
+    missing = object()
+    out: list[Any] = [missing] * len(jobs)
+    for k in reversed(range(len(jobs))):
+        if futures[k].cancel():
+            out[k] = jobs[k]()
+    return [f.result() if r is missing else r for f, r in zip(futures, out, strict=True)]
+
+
+def run_report_jobs(view: _View) -> list[Job]:
+    """The figures of a run's report, one job each, for :func:`draw`."""
+    return [
+        partial(_figure, _plot_errors, view),
+        partial(_figure, _plot_peaks, [(view.run.label, view.metrics)]),
+        partial(_figure, _plot_heatmap, view),
+        partial(_figure, _plot_speeds, view),
+        partial(_figure, _plot_gamma, view),
+    ]
+
+
+def _write_run_report(run: Run, view: _View, drawn: list[Any] | None = None) -> Path:
+    """:func:`write_run_report` of a run whose view is read already, with its figures drawn
+    already when ``drawn`` (the results of :func:`run_report_jobs`) is given."""
+    if drawn is None:
+        drawn = draw(run_report_jobs(view))
+    (errors_uri, _), (peaks_uri, _), (heat_uri, _), (speed_uri, _), (uri, note) = drawn
     metrics = view.metrics
     ss = metrics["string_stability"]
     table = per_vehicle_table(metrics)
@@ -401,16 +543,15 @@ def write_run_report(run_dir: str | Path) -> Path:
         f"<p>Strict verdicts: every pairwise ratio ≤ 1 + {ss['tolerance_rel']:g}. "
         f"Growth rule: {html.escape(ss['growth']['rule'])}.</p>",
         "<h2>Spacing errors</h2>",
-        _img(_figure(_plot_errors, view)[0], "spacing error over time"),
-        _img(_figure(_plot_peaks, [(run.label, metrics)])[0], "peak error vs vehicle index"),
-        _img(_figure(_plot_heatmap, view)[0], "spacing error heat map"),
+        _img(errors_uri, "spacing error over time"),
+        _img(peaks_uri, "peak error vs vehicle index"),
+        _img(heat_uri, "spacing error heat map"),
         *_events_section(run),
         *_comms_section(metrics),
         "<h2>Speeds</h2>",
-        _img(_figure(_plot_speeds, view)[0], "speed profiles"),
+        _img(speed_uri, "speed profiles"),
         "<h2>Error transfer |Γ(jω)|</h2>",
     ]
-    uri, note = _figure(_plot_gamma, view)
     body += [
         _img(uri, "empirical and analytic Gamma"),
         f"<p>{html.escape(note)}</p>",
@@ -634,11 +775,28 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     return sentence
 
 
+def _column(plot, labels: Sequence[str], views: Sequence[_View], sharey: bool,
+            height_in: float, **kw: Any) -> tuple[str, list[Any]]:
+    """One panel per run, stacked on shared axes: the PNG and what each ``plot`` returned."""
+    fig, axes = _subplots(len(views), height_in * len(views), sharex=True, sharey=sharey)
+    out = []
+    for ax, lab, view in zip(axes[:, 0], labels, views, strict=True):
+        out.append(plot(view, ax, **kw))
+        # at a fixed height (y=1): placed automatically, matplotlib measures every axis's
+        # tick labels for each title, a third of a stacked figure's drawing
+        ax.set_title(lab, fontsize=9, y=1.0)
+        ax.label_outer()
+    return _png(fig), out
+
+
 def write_comparison_report(
     run_dirs: Sequence[str | Path],
     out_dir: str | Path,
     labels: Sequence[str] | None = None,
     title: str | None = None,
+    *,
+    views: Sequence[_View] | None = None,
+    executor: Executor | None = None,
 ) -> Path:
     """Compare several runs: ``out_dir/report.html`` and ``out_dir/metrics.csv``.
 
@@ -652,13 +810,20 @@ def write_comparison_report(
     labels : sequence of str, optional
         Row labels (default: the runs' ``name``, or directory names when those repeat).
     title : str, optional
+    views : sequence, optional
+        What the report draws of each run, read already (``platoon compare`` reads each run
+        once for its run report and this one); read from ``run_dirs`` when not given.
+    executor : concurrent.futures.Executor, optional
+        Workers that draw the figures, one task per figure, beside this process
+        (:func:`draw`; ``platoon compare`` passes processes that never started SUMO); all
+        in this process when not given. The report is the same either way.
 
     Returns
     -------
     Path
         The report's path.
     """
-    runs = [load_run(d) for d in run_dirs]
+    runs = [v.run for v in views] if views is not None else [load_run(d) for d in run_dirs]
     if not runs:
         raise InputError("nothing to compare: no run directories given")
     if labels is None:
@@ -669,7 +834,8 @@ def write_comparison_report(
         raise InputError(f"{len(labels)} labels for {len(runs)} runs", field="labels")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    views = [_view(r) for r in runs]
+    if views is None:
+        views = [_view(r) for r in runs]
     items = [(str(lab), v.metrics) for lab, v in zip(labels, views, strict=True)]
     summary = pd.DataFrame([_summary(lab, r, m) for (lab, m), r in zip(items, runs, strict=True)])
     per_vehicle = pd.concat(
@@ -678,28 +844,18 @@ def write_comparison_report(
     _atomic_write(out / METRICS_CSV, summary.to_csv(index=False).encode())
     _atomic_write(out / PER_VEHICLE_CSV, per_vehicle.to_csv(index=False).encode())
 
-    peaks_uri = _figure(_plot_peaks, items, size=(7.5, 4.2))[0]
-    k = len(runs)
-    def column(plot, sharey: bool, **kw) -> str:
-        """One panel per run, stacked on shared axes."""
-        fig, axes = _subplots(k, 2.4 * k, sharex=True, sharey=sharey)
-        for ax, lab, view in zip(axes[:, 0], labels, views, strict=True):
-            plot(view, ax, **kw)
-            ax.set_title(lab, fontsize=9)
-            ax.label_outer()
-        return _png(fig)
-
-    errors_uri = column(_plot_errors, True)
     vmax = max(_max_peak(m) for _, m in items) or 1.0  # one colour scale for all runs
-    heat_uri = column(_plot_heatmap, False, vmax=vmax)
-    speed_uri = column(_plot_speeds, True)
-    fig, axes = _subplots(k, 2.8 * k, sharex=True, sharey=True)
-    notes = []
-    for ax, lab, view in zip(axes[:, 0], labels, views, strict=True):
-        notes.append(f"{lab}: {_plot_gamma(view, ax)}")
-        ax.set_title(lab, fontsize=9)
-        ax.label_outer()
-    gamma_uri = _png(fig)
+    jobs = [
+        partial(_figure, _plot_peaks, items, size=(FIGURE_WIDTH_IN, 4.2)),
+        partial(_column, _plot_errors, labels, views, True, 2.4),
+        partial(_column, _plot_heatmap, labels, views, False, 2.4, vmax=vmax),
+        partial(_column, _plot_speeds, labels, views, True, 2.4),
+        partial(_column, _plot_gamma, labels, views, True, 2.8),
+    ]
+    drawn = draw(jobs, executor)
+    (peaks_uri, _), (errors_uri, _), (heat_uri, _), (speed_uri, _), (gamma_uri, gamma_notes) = (
+        drawn)
+    notes = [f"{lab}: {note}" for lab, note in zip(labels, gamma_notes, strict=True)]
 
     title = title or "platoon comparison"
     body = [

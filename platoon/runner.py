@@ -106,11 +106,13 @@ def simulate(
     file: str = "<experiment>",
     quiet: bool = True,
     hook=None,
+    report: bool | None = None,
 ) -> RunResult:
     """Run ``exp`` and write ``out_dir`` (created; existing run files are replaced atomically).
 
     ``hook(k, snapshot)``, when given, is called every step (tests and sweeps use it to inject
-    faults).
+    faults). ``report``: write ``report.html`` (default: as ``[output] report`` says;
+    ``platoon compare`` passes False and has the report drawn beside its next run).
     """
     out_dir = Path(out_dir)
     leader = leader_profile(exp)
@@ -253,7 +255,7 @@ def simulate(
 
     metrics["outcome"] = run_outcome(metrics, to_dict(exp), pd.read_csv(out_dir / rd.EVENTS))
     rd.write_json(out_dir / rd.METRICS, metrics)
-    if exp.output.report:
+    if exp.output.report if report is None else report:
         _report(out_dir)
     return RunResult(out_dir, status, metrics)
 
