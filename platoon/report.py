@@ -334,6 +334,7 @@ def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]]) -> None:
         g = metrics["string_stability"]["growth"]["class"]
         ax.semilogy(i, np.maximum(p, 1e-9), "o-", label=f"{label} ({g})")
     _plain_log_labels(ax.yaxis)
+    _sparse_minor_ticks(ax.yaxis)
     ax.set(xlabel="vehicle index i", ylabel="peak |e_i| [m] (log)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
