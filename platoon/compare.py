@@ -35,9 +35,10 @@ class Workers:
     (libsumo holds one simulation per process, and a forked child of a process that ran
     SUMO is corrupt): a barrier holds each until all exist, so none is forked later. Each
     runs its simulations one after another, as ``platoon compare`` did in one process, and
-    never forks. SIGINT is left to this process; :meth:`stop` sends each worker SIGTERM,
-    which interrupts a running simulation as Ctrl-C interrupts ``platoon run`` (SUMO closed,
-    its temporary files and the partial run files removed).
+    never forks. SIGINT is left to this process; :meth:`stop` tells the workers to start no
+    further task and sends each SIGTERM, which interrupts a running simulation once, as
+    Ctrl-C interrupts ``platoon run`` (SUMO closed, its temporary files and the partial run
+    files removed); further signals do not cut that cleaning short.
 
     Parameters
     ----------
@@ -49,14 +50,17 @@ class Workers:
         ctx = multiprocessing.get_context("fork")
         before = set(multiprocessing.active_children())
         started = ctx.Barrier(n)
-        self.pool: Executor = ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker,
-                                                  initargs=(started, os.getpid()))
+        self._stopping = ctx.Event()
+        self.pool: Executor = ProcessPoolExecutor(
+            n, mp_context=ctx, initializer=_init_worker,
+            initargs=(started, self._stopping, os.getpid()))
         for _ in range(n):  # each blocks a worker until all are forked
             self.pool.submit(_warm_up)
         self._children = set(multiprocessing.active_children()) - before
 
     def stop(self) -> None:
         """Interrupt every running task, drop the queued ones, wait for the workers to end."""
+        self._stopping.set()  # before the signal: a worker then starts nothing more
         for child in self._children:
             if child.is_alive():
                 child.terminate()
@@ -95,12 +99,14 @@ def _preload() -> None:
 
 
 _started = None  # the start barrier, inherited by each worker
+_stopping = None  # set by the parent: start no further task
 _busy = False  # a worker is running a task
+_interrupted = False  # ... and was told to stop it
 
 
-def _init_worker(started, parent: int) -> None:
-    global _started
-    _started = started
+def _init_worker(started, stopping, parent: int) -> None:
+    global _started, _stopping
+    _started, _stopping = started, stopping
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the parent, which stops us
     signal.signal(signal.SIGTERM, _terminated)
 
@@ -113,15 +119,19 @@ def _init_worker(started, parent: int) -> None:
 
 
 def _terminated(signum, frame) -> None:
-    if _busy:
-        raise KeyboardInterrupt  # the task cleans up (SUMO closed, partial files removed)
-    os._exit(0)
+    global _interrupted
+    if _busy and not _interrupted:  # once: the task cleans up (SUMO closed, files removed)
+        _interrupted = True
+        raise KeyboardInterrupt
+    # idle, or cleaning up already: the pool's shutdown ends this worker
 
 
 def _task(fn, *args):
-    global _busy
-    _busy = True
+    global _busy, _interrupted
+    _busy, _interrupted = True, False  # then the check: a stop is seen by one or the other
     try:
+        if _stopping.is_set():
+            raise KeyboardInterrupt
         return fn(*args)
     finally:
         _busy = False
