@@ -16,7 +16,12 @@ rounds), and the ratio compare / bare is taken per round (the two ran seconds ap
 shared machine), then summarised as the median and min-max over the rounds. Prints a table
 and writes ``benchmarks/main_job.json``.
 
-    python benchmarks/main_job.py [--rounds 5] [--platoon PATH] [--json PATH]
+With ``--baseline TREE`` (a checkout of another version, e.g. ``git archive main | tar -x
+-C /tmp/base``) the same two commands from that tree (``python -m platoon.cli`` run in
+``TREE``, which then comes first on ``sys.path``) run in the same rounds, so the two
+versions' ratios are side by side.
+
+    python benchmarks/main_job.py [--rounds 5] [--platoon PATH] [--baseline TREE] [--json PATH]
 """
 
 from __future__ import annotations
@@ -54,11 +59,11 @@ def _cpu_children() -> float:
     return use.ru_utime + use.ru_stime
 
 
-def _timed(cmd: list[str]) -> tuple[float, float]:
+def _timed(cmd: list[str], cwd: Path) -> tuple[float, float]:
     """Wall clock and CPU time (user + system, the process and all its workers) of ``cmd``."""
     c0 = _cpu_children()
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr}")
@@ -73,37 +78,47 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--platoon", help="the console script to time (default: this venv's)")
+    ap.add_argument("--baseline", type=Path, help="also time this tree's platoon, side by side")
     ap.add_argument("--json", type=Path, default=HERE / "main_job.json")
     args = ap.parse_args(argv)
     script = args.platoon or _console_script()
+    versions = {"": ([script], REPO)}
+    if args.baseline is not None:  # run from the tree: it comes first on sys.path
+        versions["base_"] = ([sys.executable, "-m", "platoon.cli"], args.baseline.resolve())
     rows = []
     with tempfile.TemporaryDirectory(prefix="platoon-main-job-") as tmp:
         tmp = Path(tmp)
         for r in range(args.rounds):
             times, cpu = {}, {}
-            order = ("compare", "bare") if r % 2 == 0 else ("bare", "compare")
-            for case in order:
-                out = tmp / f"{case}-{r}"  # fresh: nothing to overwrite, as a first run
+            order = [(v, c) for v in versions for c in ("compare", "bare")]
+            if r % 2:
+                order.reverse()
+            for version, case in order:
+                out = tmp / f"{version}{case}-{r}"  # fresh: nothing to overwrite
+                head, cwd = versions[version]
                 if case == "compare":
-                    cmd = [script, "compare", str(EXPERIMENT), "--out", str(out),
+                    cmd = [*head, "compare", str(EXPERIMENT), "--out", str(out),
                            "--overwrite", "--quiet"]
                 else:
-                    cmd = [script, "run", str(EXPERIMENT), "--out", str(out), "--overwrite",
+                    cmd = [*head, "run", str(EXPERIMENT), "--out", str(out), "--overwrite",
                            "--quiet", "--set", "output.report=false"]
-                times[case], cpu[case] = _timed(cmd)
+                times[version + case], cpu[version + case] = _timed(cmd, cwd)
                 shutil.rmtree(out, ignore_errors=True)
-            ratio = times["compare"] / times["bare"]
-            cpu_ratio = cpu["compare"] / cpu["bare"]
-            rows.append({"round": r, "order": list(order), "compare_s": times["compare"],
-                         "bare_s": times["bare"], "ratio": ratio,
-                         "compare_cpu_s": cpu["compare"], "bare_cpu_s": cpu["bare"],
-                         "cpu_ratio": cpu_ratio})
-            print(f"round {r}: compare {times['compare']:.2f} s, bare {times['bare']:.2f} s, "
-                  f"ratio {ratio:.2f} (CPU {cpu['compare']:.2f} / {cpu['bare']:.2f} s = "
-                  f"{cpu_ratio:.2f})", flush=True)
-    summary = {k: _summary([row[k] for row in rows])
-               for k in ("compare_s", "bare_s", "ratio", "compare_cpu_s", "bare_cpu_s",
-                         "cpu_ratio")}
+            row = {"round": r, "order": [v + c for v, c in order]}
+            for v in versions:
+                row.update({
+                    f"{v}compare_s": times[v + "compare"], f"{v}bare_s": times[v + "bare"],
+                    f"{v}ratio": times[v + "compare"] / times[v + "bare"],
+                    f"{v}compare_cpu_s": cpu[v + "compare"], f"{v}bare_cpu_s": cpu[v + "bare"],
+                    f"{v}cpu_ratio": cpu[v + "compare"] / cpu[v + "bare"]})
+            rows.append(row)
+            for v in versions:
+                print(f"round {r}: {v or 'this '}compare {row[v + 'compare_s']:.2f} s, bare "
+                      f"{row[v + 'bare_s']:.2f} s, ratio {row[v + 'ratio']:.2f} (CPU "
+                      f"{row[v + 'compare_cpu_s']:.2f} / {row[v + 'bare_cpu_s']:.2f} s = "
+                      f"{row[v + 'cpu_ratio']:.2f})", flush=True)
+    summary = {k: _summary([row[k] for row in rows]) for k in rows[0]
+               if k not in ("round", "order")}
     s = summary["ratio"]
     print(f"compare / bare: median {s['median']:.2f} (min-max {s['min']:.2f}-{s['max']:.2f}) "
           f"over {args.rounds} rounds; compare {summary['compare_s']['median']:.2f} s, "
@@ -111,9 +126,15 @@ def main(argv: list[str] | None = None) -> None:
     c = summary["cpu_ratio"]
     print(f"CPU time (process and workers) compare / bare: median {c['median']:.2f} "
           f"(min-max {c['min']:.2f}-{c['max']:.2f})")
+    if "base_ratio" in summary:
+        b, bc = summary["base_ratio"], summary["base_cpu_ratio"]
+        print(f"baseline {args.baseline}: compare / bare median {b['median']:.2f} (min-max "
+              f"{b['min']:.2f}-{b['max']:.2f}); CPU {bc['median']:.2f} "
+              f"({bc['min']:.2f}-{bc['max']:.2f})")
     result = {
         "experiment": str(EXPERIMENT.relative_to(REPO)),
         "script": script,
+        "baseline": None if args.baseline is None else str(args.baseline),
         "rounds": rows,
         "summary": summary,
         "target_ratio": 2.5,

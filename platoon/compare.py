@@ -72,17 +72,23 @@ class Workers:
 
 def workers() -> Workers | None:
     """:data:`WORKERS` worker processes, or None (all in this process) where the machine has
-    one core or no ``fork``. What every worker needs besides libsumo is loaded first, once,
-    and inherited (loaded in each worker it cost 1-2 s of CPU apiece)."""
+    one core or no ``fork``, or where this process has run SUMO already (the Python API).
+    What every worker needs is loaded first, once, and inherited (loaded in each worker it
+    cost 1-2 s of CPU apiece)."""
+    from platoon.sumo import sumo_version
+
     n = min(WORKERS, os.cpu_count() or 1)
     if n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return None
+    if sumo_version() is not None:  # this process has run SUMO: its forks would be corrupt
         return None
     _preload()
     return Workers(n)
 
 
 def _preload() -> None:
-    """Import the analysis, the report and matplotlib, and draw one small figure (fonts)."""
+    """Import the analysis, the report, matplotlib and libsumo (without starting SUMO), and
+    draw one small figure (fonts)."""
     import io
 
     import pyarrow.parquet  # noqa: F401
@@ -90,6 +96,9 @@ def _preload() -> None:
 
     import platoon.analysis  # noqa: F401
     import platoon.report  # noqa: F401
+    from platoon.sumo import preload
+
+    preload()
 
     fig = Figure(figsize=(1.0, 1.0))
     ax = fig.subplots()
