@@ -203,8 +203,9 @@ def compare(
     for variant in variants:
         check_run(variant, str(experiment), allow_large=allow_large)
     target, swap = replacing(out, overwrite)
-    team = workers()
+    team = None
     try:
+        team = workers()
         if team is None:
             report = _compare_here(protocols, variants, target, str(experiment), exp, quiet)
         else:
