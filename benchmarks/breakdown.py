@@ -36,7 +36,6 @@ def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 100
     steps = int(sys.argv[2]) if len(sys.argv) > 2 else 600
     warm = cosim.WARM_STEPS
-    runner._metrics = lambda *a, **k: {}  # not part of the step
     acc: collections.Counter = collections.Counter()
     on = [False]
 
@@ -74,7 +73,8 @@ def main() -> None:
             on[0] = False
             stamps[1] = time.perf_counter()
 
-    runner.simulate(exp, Path(tempfile.mkdtemp(prefix="platoon-breakdown-")) / "run", hook=hook)
+    runner.simulate(exp, Path(tempfile.mkdtemp(prefix="platoon-breakdown-")) / "run", hook=hook,
+                    record=False)
     total = stamps[1] - stamps[0]
     import platoon
 

@@ -253,9 +253,14 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
         from platoon import rundir
         from platoon.runner import simulate
 
-        # the run's metrics (read back from the written Parquet after the loop) are not part
-        # of the step, and at N = 1e5 they take minutes: skipped in the timing cases only
-        platoon.runner._metrics = lambda *args, **kw: {}
+        # the run's record (read back from the written Parquet after the loop) is not part of
+        # the step, and at N = 1e5 it takes minutes: skipped in the timing cases only
+        if "record" in inspect.signature(simulate).parameters:
+            no_record = {"record": False}
+        else:  # a tree from before issue 16 (--compare): no seam, its metrics stubbed out
+            no_record = {}
+            platoon.runner._metrics = lambda *args, **kw: {}
+
         # Parquet row groups are flushed every ~65536 rows (every 655 steps at N = 100), so a
         # short window may hold no flush: time every flush and amortise it per row instead.
         # A logger's first flush also initialises the Parquet writer (measured ~2x the
@@ -284,7 +289,7 @@ def worker(case: str, n: int, steps: int, warm: int) -> dict:
                 stamps[k] = (time.perf_counter(), time.process_time())
 
         t_start = time.perf_counter()
-        res = simulate(exp, tmp / "run", hook=hook)
+        res = simulate(exp, tmp / "run", hook=hook, **no_record)
         out["status"] = res.status
         if len(stamps) != 2:
             raise RuntimeError(f"run ended early: {res.status}")
@@ -386,7 +391,7 @@ def memory_worker(plant: str, n: int, duration_s: float, log_every: int,
 
     tmp = Path(tempfile.mkdtemp(prefix="platoon-mem-"))
     t = time.perf_counter()
-    res = simulate(exp, tmp / "run", hook=hook)
+    res = simulate(exp, tmp / "run", hook=hook)  # the record too: it is part of the memory
     seen["total_s"] = time.perf_counter() - t
     seen["run_peak_mib"] = rss()
     f = tmp / "run" / "trajectories.parquet"
@@ -420,7 +425,7 @@ def profile_worker(n: int, steps: int, warm: int, top: int) -> dict:
             stamps["t1"] = time.perf_counter()
 
     tmp = Path(tempfile.mkdtemp(prefix="platoon-prof-"))
-    simulate(exp, tmp / "run", hook=hook)
+    simulate(exp, tmp / "run", hook=hook, record=False)
     buf = io.StringIO()
     st = pstats.Stats(prof, stream=buf)
     st.sort_stats("tottime").print_stats(top)

@@ -73,7 +73,6 @@ def case_c(n: int, steps: int) -> dict:
     wrap(rundir.TrajectoryLogger, "log", "TrajectoryLogger.log")
     wrap(runner, "_diverged", "runner._diverged")
     wrap(comms.CutIns, "update", "CutIns.update")
-    runner._metrics = lambda *a, **k: {}  # not part of the step
     rows: list[dict] = []
     last = [None]
 
@@ -86,7 +85,8 @@ def case_c(n: int, steps: int) -> dict:
         last[0] = pc()
 
     exp = cosim._experiment(n, WARM + steps + 2)
-    runner.simulate(exp, Path(tempfile.mkdtemp(prefix="platoon-medians-")) / "run", hook=hook)
+    runner.simulate(exp, Path(tempfile.mkdtemp(prefix="platoon-medians-")) / "run", hook=hook,
+                    record=False)
     out = {k: _median_us([r.get(k, 0.0) for r in rows]) for k in rows[0]}
     out["rest"] = _median_us([r["total"] - r.get("sumo step", 0.0) for r in rows])
     return out

@@ -51,8 +51,9 @@ class RunResult:
 
     path: Path
     status: str
-    #: the run record, as written to ``metrics.json`` (typed sections; also a mapping)
-    metrics: Metrics
+    #: the run record, as written to ``metrics.json`` (typed sections; also a mapping); None
+    #: when :func:`simulate` was asked for no record
+    metrics: Metrics | None
 
     @property
     def trajectories(self) -> pd.DataFrame:
@@ -126,12 +127,15 @@ def simulate(
     quiet: bool = True,
     hook=None,
     report: bool | None = None,
+    record: bool = True,
 ) -> RunResult:
     """Run ``exp`` and write ``out_dir`` (created; existing run files are replaced atomically).
 
     ``hook(k, snapshot)``, when given, is called every step (tests and sweeps use it to inject
     faults). ``report``: write ``report.html`` (default: as ``[output] report`` says;
     ``platoon compare`` passes False and has the report drawn beside its next run).
+    ``record=False`` skips the run record (no ``metrics.json``, no report; ``metrics`` is
+    None): for benchmarks that time the step alone.
     """
     out_dir = Path(out_dir)
     leader = leader_profile(exp)
@@ -260,6 +264,8 @@ def simulate(
             rd.write_events(out_dir / rd.EVENTS, plant.events)
     rd.publish_partials(out_dir)  # SUMO's own outputs, complete now that SUMO has closed
     wall = time.perf_counter() - started
+    if not record:
+        return RunResult(out_dir, status, None)
     metrics = _metrics(out_dir, exp).with_run(
         status=status,
         wall_time_s=wall,

@@ -149,3 +149,17 @@ def test_delayed_operator_with_comms_warns_that_the_link_does_not_apply(tmp_path
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         build_protocol(quiet, leader_profile(quiet), "exp.toml")  # no comms: nothing to say
+
+
+def test_a_run_without_its_record_writes_no_metrics(tmp_path):
+    """``record=False`` (the benchmarks' seam for timing the step alone) skips the record."""
+    from platoon.config import experiment_from_dict
+    from platoon.runner import simulate
+
+    exp = experiment_from_dict({"duration_s": 1.0, "step_s": 0.1, "platoon": {"size": 3}})
+    res = simulate(exp, tmp_path / "bare", record=False)
+    assert res.metrics is None and res.status == "ok"
+    assert not (tmp_path / "bare" / "metrics.json").exists()
+    assert len(res.trajectories) == 3 * 10
+    full = simulate(exp, tmp_path / "full")
+    assert (tmp_path / "full" / "metrics.json").is_file() and full.metrics.n_vehicles == 3
