@@ -465,12 +465,18 @@ def _fmt(s: dict | None, digits: int = 3) -> str:
     return f"{s['median']:.{digits}g} [{s['min']:.{digits}g}-{s['max']:.{digits}g}]"
 
 
+#: Timed steps of cases a, b, c (the leader starts 2 km before the highway's end: case a,
+#: with the cars left to SUMO, reaches it within 500 steps).
+LIBSUMO_STEPS = 300
+
+
 def sumo_steps(case: str, n: int, quick: bool) -> int:
-    """Timed steps per case: enough for ~1-5 s of work, fewer on the slow TraCI socket."""
+    """Timed steps per case: the longest window the road holds, fewer on the slow TraCI
+    socket."""
     if case == "d":
         s = max(10, min(300, 10_000 // n))
     else:
-        s = 300
+        s = LIBSUMO_STEPS
     return max(10, s // 3) if quick else s
 
 
