@@ -94,3 +94,16 @@ def umask_022():
     old = os.umask(0o022)
     yield
     os.umask(old)
+
+
+def sumo_tmp(tmp: Path) -> list[str]:
+    """SUMO's temporary directories (``platoon-sumo-*``) left in ``tmp``."""
+    return [p.name for p in tmp.iterdir() if p.name.startswith("platoon-sumo-")]
+
+
+@pytest.fixture
+def tmpdir_env(tmp_path) -> Path:
+    """A directory for a child's ``TMPDIR``, to see what it leaves behind."""
+    d = tmp_path / "tmpdir"
+    d.mkdir()
+    return d

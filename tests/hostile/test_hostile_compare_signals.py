@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hostile_helpers import REPO, half_written, write
+from hostile_helpers import REPO, half_written, sumo_tmp, write
 
 LONG_SUMO = ('name = "sig"\nplant = "sumo"\nduration_s = 20000.0\nstep_s = 0.1\n[platoon]\n'
              'size = 3\n[sumo]\nscenario = "ring"\nfcd_output = true\n')
@@ -54,17 +54,6 @@ def wait_until_both_simulate(out: Path, tmp: Path, proc: subprocess.Popen) -> No
         assert time.monotonic() < deadline, "two runs never started"
         time.sleep(0.05)
     time.sleep(0.5)
-
-
-def sumo_tmp(tmp: Path) -> list[str]:
-    return [p.name for p in tmp.iterdir() if p.name.startswith("platoon-sumo-")]
-
-
-@pytest.fixture
-def tmpdir_env(tmp_path) -> Path:
-    d = tmp_path / "tmpdir"
-    d.mkdir()
-    return d
 
 
 @pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)],

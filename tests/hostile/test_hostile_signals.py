@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hostile_helpers import REPO, half_written, write
+from hostile_helpers import REPO, half_written, sumo_tmp, write
 
 LONG_SUMO = ('name = "sig"\nplant = "sumo"\nduration_s = 20000.0\nstep_s = 0.1\n[platoon]\n'
              'size = 3\n[sumo]\nscenario = "ring"\nfcd_output = true\n[output]\n'
@@ -32,17 +32,6 @@ def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
         assert time.monotonic() < deadline, f"{path} never appeared"
         time.sleep(0.05)
     time.sleep(0.3)  # well inside the stepping loop
-
-
-def sumo_tmp(tmp: Path) -> list[str]:
-    return [p.name for p in tmp.iterdir() if p.name.startswith("platoon-sumo-")]
-
-
-@pytest.fixture
-def tmpdir_env(tmp_path) -> Path:
-    d = tmp_path / "tmpdir"
-    d.mkdir()
-    return d
 
 
 @pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)],

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 from conftest import FOUR, inject_faults, write
+from sweep_helpers import alive
 
 from platoon.sweep import RESULT, comparable, load_results, load_sweep, run_sweep
 from platoon.sweep.server import PRELOAD_REPORT, PRELOAD_SUMO, ForkServer, preload_for
@@ -32,14 +33,6 @@ def _children(pid: int) -> list[int]:
         except (OSError, IndexError):
             continue
     return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def test_fork_server_and_fresh_interpreters_agree_and_no_run_pays_the_imports(
@@ -94,9 +87,9 @@ def test_a_dead_server_costs_only_the_run_inside_it(tmp_path, monkeypatch):
     thread.join(30)
     assert got["status"] == "crashed" and "fork server ended" in got["error"]
     deadline = time.monotonic() + 10
-    while _alive(child) and time.monotonic() < deadline:
+    while alive(child) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _alive(child)  # the kernel killed it with the server
+    assert not alive(child)  # the kernel killed it with the server
     # the next run starts a fresh interpreter and finishes
     record = execute_run(task(other), server)
     assert record["status"] == "ok" and record["process"] == "interpreter"
@@ -128,7 +121,7 @@ def test_a_wedged_server_cannot_hang_a_timed_out_run(tmp_path, monkeypatch):
     assert not thread.is_alive()
     assert got["status"] == "timeout" and "per-run timeout of 3 s" in got["error"]
     deadline = time.monotonic() + 10
-    while _alive(child) and time.monotonic() < deadline:
+    while alive(child) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not _alive(child)
+    assert not alive(child)
     server.close()

@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 from conftest import FOUR, write
+from sweep_helpers import alive
 
 import platoon
 from platoon.cli import main
@@ -41,14 +42,6 @@ def _children(pid: int) -> list[int]:
         out += kids
         todo += kids
     return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def _all_readable(out):
@@ -81,9 +74,9 @@ def test_kill_driver_and_resume(reference, standard_sweep, tmp_path):
     assert 2 <= done < 4
     # the killed driver's children die with it (PR_SET_PDEATHSIG): no orphan keeps writing
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in running) and time.monotonic() < deadline:
+    while any(alive(p) for p in running) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not any(_alive(p) for p in running)
+    assert not any(alive(p) for p in running)
     # what the killed driver left is readable: records, plan and (older) results
     for rec in (out / "runs").glob(f"*/{RESULT}"):
         json.loads(rec.read_text())
