@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -153,6 +153,26 @@ _SECTIONS = {"string_stability": StringStability, "safety": Safety, "comfort": C
              "energy": Energy}
 
 
+def _fields_of(cls: type, data: object, where: str, file: str | None) -> dict[str, Any]:
+    """``data`` as the keyword arguments of dataclass ``cls``: a table with every required
+    field and no unknown one (else one message naming the field)."""
+    if not isinstance(data, Mapping):
+        raise InputError(f"{data!r} is not a table", file=file, field=where or None)
+    names = {f.name for f in fields(cls)}
+    required = [f.name for f in fields(cls)
+                if f.default is MISSING and f.default_factory is MISSING]
+    dot = f"{where}." if where else ""
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise InputError(f"unknown field(s) {', '.join(unknown)} (this version reads schema "
+                         f"{SCHEMA_VERSION})", file=file, field=where or None)
+    missing = [n for n in required if n not in data]
+    if missing:
+        raise InputError(f"missing (a metrics record of schema {SCHEMA_VERSION} has it)",
+                         file=file, field=dot + missing[0])
+    return dict(data)
+
+
 @dataclass(frozen=True)
 class Metrics(Mapping):
     """The run record: computed once (:func:`reduce_run`), serialised to ``metrics.json``,
@@ -223,24 +243,21 @@ class Metrics(Mapping):
         if schema != SCHEMA_VERSION:
             raise StaleMetrics(f"schema {schema!r}, this version reads {SCHEMA_VERSION}",
                                file=file, field="schema")
-        known = {f.name for f in fields(cls)}
-        extra = sorted(set(data) - known)
-        if extra:
-            raise InputError(f"unknown field(s) {', '.join(extra)}", file=file)
-        kw: dict[str, Any] = {}
-        try:
-            for key, value in data.items():
-                if key in _SECTIONS:
-                    section = dict(value)
-                    if key == "string_stability":
-                        section["per_vehicle"] = tuple(FollowerNorms(**r)
-                                                       for r in section["per_vehicle"])
-                    value = _SECTIONS[key](**section)
-                kw[key] = value
-            return cls(**kw)
-        except (TypeError, KeyError, AttributeError) as exc:
-            raise InputError(f"not a metrics record of schema {SCHEMA_VERSION} ({exc})",
-                             file=file) from None
+        kw = _fields_of(cls, data, "", file)
+        for key, section_cls in _SECTIONS.items():
+            if key in kw:
+                section = _fields_of(section_cls, kw[key], key, file)
+                if key == "string_stability":
+                    rows = section["per_vehicle"]
+                    if not isinstance(rows, list):
+                        raise InputError(f"{rows!r} is not a list of followers", file=file,
+                                         field="string_stability.per_vehicle")
+                    section["per_vehicle"] = tuple(
+                        FollowerNorms(**_fields_of(FollowerNorms, r,
+                                                   f"string_stability.per_vehicle[{k}]", file))
+                        for k, r in enumerate(rows))
+                kw[key] = section_cls(**section)
+        return cls(**kw)
 
     def with_run(self, **run_fields: Any) -> Metrics:
         """A copy with the runner's fields (``status``, ``wall_time_s``, ``comms``...) set."""

@@ -133,5 +133,9 @@ def test_a_foreign_record_is_refused_with_its_field(tmp_path):
         Metrics.from_dict({**data, "speling": 1})
     broken = json.loads(json.dumps(data))
     del broken["safety"]["min_gap_m"]
-    with pytest.raises(InputError, match="not a metrics record"):
+    with pytest.raises(InputError, match=r"^safety\.min_gap_m: missing"):
+        Metrics.from_dict(broken)
+    broken = json.loads(json.dumps(data))
+    broken["string_stability"]["per_vehicle"][1]["peek"] = 1.0
+    with pytest.raises(InputError, match=r"string_stability\.per_vehicle\[1\]: unknown.*peek"):
         Metrics.from_dict(broken)
