@@ -690,10 +690,15 @@ class SumoPlant(Plant):
             rows.append(f"{j}:{v!r}:{float(self._a[j])!r}:{x!r}:{y!r}:{now!r}:"
                         f"{float(self.setup.lengths_m[j])!r}:{u!r}:{v * math.sin(ang)!r}:"
                         f"{v * math.cos(ang)!r}:{ang!r}")
+        # every row, the follower's own too: the CC model's d_ij (the desired distance to a
+        # car j behind i) sums the lengths of cars i..j-1, its own included, and reads that
+        # length from its data table, where nothing else writes it; left unset it is
+        # uninitialised memory, multiplied by a zero weight (NaN * 0 = NaN when the garbage
+        # is NaN): an intermittent NaN command and collision (seen 2 in ~6 suite runs). The
+        # own row does not count towards the CC model's "all data received" test.
         for i in range(1, self.n):
-            for j, row in enumerate(rows):
-                if j != i:
-                    veh.setParameter(self.ids[i], "carFollowModel.ccvd", row)
+            for row in rows:
+                veh.setParameter(self.ids[i], "carFollowModel.ccvd", row)
 
     def _hand_over(self, libsumo: object, want: np.ndarray) -> None:
         """Release the members that are no longer commanded to SUMO, take back the others."""
