@@ -103,17 +103,14 @@ def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
     if exp.plant == "ideal" and exp.ideal.integrator == "rk4":
         return leader.accel
     h = exp.step_s
-    ends: dict[float, float] = {}  # v_L at the last step's end: usually this step's start
+    end = [None, 0.0]  # (t, v_L(t)) of the last step's end: usually this step's start
 
     def command(t: float) -> float:
         t0 = step_start[0]
-        v0 = ends.get(t0)
-        if v0 is None:
-            v0 = leader.speed(t0)
+        v0 = end[1] if end[0] == t0 else leader.speed(t0)
         t1 = t0 + h
         v1 = leader.speed(t1)
-        ends.clear()
-        ends[t1] = v1  # v_L is a pure function of t: reusing its value is exact
+        end[0], end[1] = t1, v1  # v_L is a pure function of t: reusing its value is exact
         return (v1 - v0) / h
 
     return command

@@ -108,12 +108,6 @@ class StringStability:
     growth: dict[str, Any]
     definition: str = STRICT_DEFINITION
 
-    @property
-    def peaks(self) -> np.ndarray:
-        r""":math:`\|e_i\|_\infty` of followers 1..N-1 (NaN where unmeasured)."""
-        return np.array([np.nan if r.peak_abs_error_m is None else r.peak_abs_error_m
-                         for r in self.per_vehicle], dtype=float)
-
 
 @dataclass(frozen=True)
 class Safety:
@@ -267,10 +261,7 @@ class Metrics(Mapping):
 
     def to_pandas(self) -> pd.DataFrame:
         """One row per follower: its norms and ratios (the report's per-vehicle table)."""
-        df = pd.DataFrame([asdict(r) for r in self.string_stability.per_vehicle],
-                          columns=[f.name for f in fields(FollowerNorms)])
-        df.insert(0, "run", self.name)
-        return df
+        return per_vehicle_table(self)
 
     def summary_row(self) -> dict[str, Any]:
         """One flat row of headline figures (the comparison table's columns)."""
@@ -896,10 +887,10 @@ def read_metrics_json(path: str | Path) -> Metrics:
 
 
 def per_vehicle_table(metrics: Mapping[str, Any]) -> pd.DataFrame:
-    """Tidy per-vehicle table (one row per follower) of a record (or its JSON layout)."""
-    if isinstance(metrics, Metrics):
-        return metrics.to_pandas()
-    df = pd.DataFrame(metrics["string_stability"]["per_vehicle"])
+    """Tidy per-vehicle table (one row per follower) of a record (or of its ``metrics.json``
+    layout): the run's name, then the :class:`FollowerNorms` fields."""
+    df = pd.DataFrame(list(metrics["string_stability"]["per_vehicle"]),
+                      columns=[f.name for f in fields(FollowerNorms)])
     df.insert(0, "run", metrics.get("name"))
     return df
 
