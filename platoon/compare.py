@@ -87,18 +87,16 @@ def workers() -> Workers | None:
 
 
 def _preload() -> None:
-    """Import the analysis, the report, matplotlib and libsumo (without starting SUMO), and
-    draw one small figure (fonts)."""
+    """Import what the runs and their reports need (the sweep's fork server's lists: libsumo
+    too, without starting SUMO), and draw one small figure (fonts)."""
+    import importlib
     import io
 
-    import pyarrow.parquet  # noqa: F401
+    from platoon.sweep.server import PRELOAD, PRELOAD_REPORT, PRELOAD_SUMO
+
+    for name in (*PRELOAD, *PRELOAD_SUMO, *PRELOAD_REPORT):
+        importlib.import_module(name)
     from matplotlib.figure import Figure
-
-    import platoon.analysis  # noqa: F401
-    import platoon.analysis.report  # noqa: F401
-    from platoon.sumo import preload
-
-    preload()
 
     fig = Figure(figsize=(1.0, 1.0))
     ax = fig.subplots()

@@ -15,7 +15,7 @@ libsumo is imported lazily inside the functions that need it, so ``import platoo
 
 from platoon.sumo.launch import sumo_command, write_additional
 from platoon.sumo.network import Road, read_road
-from platoon.sumo.plant import SumoPlant, preload, sumo_version
+from platoon.sumo.plant import SumoPlant, sumo_version
 from platoon.sumo.setup import (
     COLLISION_ACTIONS,
     LEADER_MODES,
@@ -33,7 +33,6 @@ __all__ = [
     "SumoPlant",
     "SumoSetup",
     "native_controller",
-    "preload",
     "read_road",
     "sumo_command",
     "sumo_setup",

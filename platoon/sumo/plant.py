@@ -139,12 +139,6 @@ _version: tuple[int, str] | None = None
 _active: SumoPlant | None = None
 
 
-def preload() -> None:
-    """Load libsumo without starting a simulation: a process that forks workers which each
-    run simulations (``platoon compare``) loads it once for all of them (0.3-0.4 s apiece)."""
-    import libsumo  # noqa: F401
-
-
 def sumo_version() -> tuple[int, str] | None:
     """What the last ``libsumo.start`` returned (API level, ``"SUMO 1.28.0"``), or ``None``."""
     return _version

@@ -47,7 +47,8 @@ PRELOAD = ("platoon.config", "platoon.runner", "platoon.analysis", "platoon.dive
 PRELOAD_SUMO = ("platoon.sumo", "platoon.sumo.setup", "platoon.sumo.network",
                 "platoon.scenarios", "libsumo", "sumolib")
 #: Modules a run that writes its report imports.
-PRELOAD_REPORT = ("platoon.analysis.report",)
+PRELOAD_REPORT = ("platoon.analysis.report", "matplotlib.figure", "matplotlib.ticker",
+                  "matplotlib.backends.backend_agg")  # the report imports matplotlib lazily
 #: The server's command: without the working directory on ``sys.path`` (``-c`` puts it
 #: first), so that the ``platoon`` on ``PYTHONPATH`` — the driver's own — is the one served
 #: even when the sweep is started from another checkout.
