@@ -30,8 +30,12 @@ from typing import Literal
 
 import numpy as np
 
+from controllers.fallback import FallbackParams
 from controllers.peers import ACCParams, ConsensusParams, PathCACCParams, PloegCACCParams
+from platoon.beacons import check_cc_feed
+from platoon.comms.spec import ChannelSpec, resolve_channel, validate_channel
 from platoon.errors import InputError
+from platoon.leader_drive import check_drive
 from platoon.schema import Loader, read_toml, to_toml_dict
 from platoon.vehicles import EnergySpec, VehicleClassSpec, apply_vehicle_classes, check_energy
 
@@ -111,6 +115,20 @@ class InitialSpec:
 
 
 @dataclass(frozen=True)
+class CruiseSpec:
+    """The cruise controller of SUMO's CC model (``MSCFModel_CC::_cc``, Rajamani eq. 5.5 with
+    no integral term) as a leader's drive: ``u = clip(kp (v_des - v), -decel_mps2,
+    accel_mps2)``, the desired speed ``v_des`` the profile's speed, refreshed every
+    ``update_s`` from the profile's ``start_s`` (``step_s``: every step).  Defaults: the CC
+    model's (kp 1, ccAccel = ccDecel = 1.5 m/s^2) and Plexe's sinusoidal scenario's 0.1 s."""
+
+    kp: float = 1.0
+    accel_mps2: float = 1.5
+    decel_mps2: float = 1.5
+    update_s: float = 0.1
+
+
+@dataclass(frozen=True)
 class LeaderSpec:
     """Leader motion.
 
@@ -131,6 +149,13 @@ class LeaderSpec:
     frequency_end_hz: float | None = None
     decel_mps2: float = 3.0
     file: str | None = None
+    #: How the leader is commanded (:mod:`platoon.leader_drive`): ``profile`` (the profile's
+    #: acceleration as written), ``fixed-acceleration`` (Plexe's ``set_fixed_acceleration``:
+    #: ``-decel_mps2`` from ``start_s`` until the leader itself stands still; ``braking`` to 0
+    #: only) or ``cruise-control`` (Plexe's cruise controller tracking the profile's speed,
+    #: ``[leader.cruise]``).
+    drive: Literal["profile", "fixed-acceleration", "cruise-control"] = "profile"
+    cruise: CruiseSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -183,6 +208,9 @@ class ControllerSpec:
     path_cacc: PathCACCParams | None = None
     ploeg_cacc: PloegCACCParams | None = None
     consensus: ConsensusParams | None = None
+    #: ``[controller.fallback]``: graceful degradation when V2V data goes stale
+    #: (:mod:`controllers.fallback`; checked by :func:`platoon.control.check_fallback`)
+    fallback: FallbackParams | None = None
 
     @property
     def operator_labels(self) -> tuple[str, ...]:
@@ -197,8 +225,10 @@ class CommsSpec:
     With ``enabled = false`` every vehicle knows its neighbours' signals exactly and at once.
     Otherwise a vehicle broadcasts every ``beacon_interval_s`` (a multiple of the step), each
     packet arrives ``delay_s`` later (a multiple of the step) or is lost with probability
-    ``loss``; receivers hold the last packet.  With ``radar = true`` the relative position and
-    speed of the immediate predecessor are measured on board (current, exact) instead.
+    ``loss`` (the ``bernoulli`` channel), or as ``[comms.channel]``'s composed models say
+    (:mod:`platoon.comms.spec`); receivers hold the last packet.  With ``radar = true`` the
+    relative position and speed of the immediate predecessor are measured on board (current,
+    exact) instead.
     """
 
     enabled: bool = False
@@ -207,6 +237,15 @@ class CommsSpec:
     loss: float = 0.0
     radar: bool = True
     seed: int | None = None
+    #: ``[comms.channel]``: the channel models (:mod:`platoon.comms.spec`)
+    channel: ChannelSpec = field(default_factory=ChannelSpec)
+    #: What a beacon's acceleration, the one every law reads as the sender's (PATH's and
+    #: Ploeg's feed-forward, the lag-aware law's neighbour accelerations, the CC model's
+    #: ``useControllerAcceleration``), is: ``controller`` (the sender's controller
+    #: acceleration, its last command: the CC model's default) or ``measured`` (the
+    #: acceleration it realised over the last step: Plexe's brakedemo).  Receivers predict
+    #: positions and speeds with the measured one either way, as the CC model does.
+    beacon_acceleration: Literal["controller", "measured"] = "controller"
 
 
 @dataclass(frozen=True)
@@ -627,6 +666,7 @@ def validate(exp: Experiment, file: str) -> None:
         _positive(file, "leader.step_to_mps", lead.step_to_mps, allow_zero=True)
     if lead.frequency_end_hz is not None:
         _positive(file, "leader.frequency_end_hz", lead.frequency_end_hz)
+    check_drive(exp, file)
     ctl = exp.controller
     if ctl.order not in (2, 3):
         raise InputError(f"{ctl.order!r} is not allowed; 2 (double integrators) or 3 (with "
@@ -654,6 +694,8 @@ def validate(exp: Experiment, file: str) -> None:
                              "lag (alpha = h / (tau + h)); set actuation.lag_model = 'plexe' "
                              "so the file says what runs", file=file,
                              field="actuation.lag_model")
+        if ctl.protocol.startswith("cc-"):
+            check_cc_feed(exp, file)
     want = PROTOCOL_POLICY[ctl.protocol]
     if exp.platoon.spacing_policy != want:
         raise InputError(
@@ -666,6 +708,8 @@ def validate(exp: Experiment, file: str) -> None:
         params = getattr(ctl, table)
         if params is not None:
             for key, value in dataclasses.asdict(params).items():
+                if isinstance(value, bool):  # a switch (PATH's use_prediction)
+                    continue
                 zero_ok = key == "cruise_speed_mps"
                 if value < 0 or (value == 0 and not zero_ok):
                     raise InputError(f"{value!r} is not allowed; must be a finite number "
@@ -732,6 +776,11 @@ def validate(exp: Experiment, file: str) -> None:
         _shorter_than_run(file, "comms.beacon_interval_s", com.beacon_interval_s,
                           exp.duration_s)
         _multiple_of_step(file, "comms.beacon_interval_s", com.beacon_interval_s, exp.step_s)
+    validate_channel(com.channel, com.loss, n, exp.duration_s, file)
+    if ctl.fallback is not None:
+        from platoon.control import check_fallback
+
+        check_fallback(exp, file)
     _positive(file, "sensing.position_noise_m", exp.sensing.position_noise_m, allow_zero=True)
     _positive(file, "sensing.speed_noise_mps", exp.sensing.speed_noise_mps, allow_zero=True)
     act = exp.actuation
@@ -776,7 +825,7 @@ def resolve(exp: Experiment, file: str) -> Experiment:
     p = exp.platoon
 
     def vec(value: Number, name: str) -> tuple[float, ...]:
-        return tuple(float(v) for v in per_vehicle(value, n, name, file))
+        return tuple(per_vehicle(value, n, name, file).tolist())  # 8x a float() per entry
 
     platoon = dataclasses.replace(
         p,
@@ -807,8 +856,8 @@ def resolve(exp: Experiment, file: str) -> Experiment:
             op = dataclasses.replace(
                 op,
                 seed=seed,
-                omega=op.omega or tuple(float(v) for v in omega),
-                phi=op.phi or tuple(float(v) for v in phi),
+                omega=op.omega or tuple(omega.tolist()),
+                phi=op.phi or tuple(phi.tolist()),
             )
         if op.kind == "gps" and op.seed is None:
             op = dataclasses.replace(op, seed=exp.seed * 1000 + 10 + k)
@@ -820,22 +869,31 @@ def resolve(exp: Experiment, file: str) -> Experiment:
             defaults = {"acc": ACCParams, "path_cacc": PathCACCParams,
                         "ploeg_cacc": PloegCACCParams, "consensus": ConsensusParams}[key]()
             ops[key] = defaults
+    if ctl.fallback is not None:
+        from platoon.control import resolve_fallback
+
+        ops["fallback"] = resolve_fallback(ctl.fallback)
     controller = dataclasses.replace(ctl, **ops)
     comms = exp.comms
     comms = dataclasses.replace(
         comms,
         beacon_interval_s=comms.beacon_interval_s or exp.step_s,
         seed=comms.seed if comms.seed is not None else exp.seed * 1000 + 100,
+        channel=resolve_channel(comms.channel),
     )
     act = exp.actuation
     lag = per_vehicle(act.lag_s, n, "actuation.lag_s", file).copy()
     lag[0] = act.leader_lag_s
-    actuation = dataclasses.replace(act, lag_s=tuple(float(v) for v in lag))
+    actuation = dataclasses.replace(act, lag_s=tuple(lag.tolist()))
+    leader = exp.leader
+    if leader.drive == "cruise-control" and leader.cruise is None:
+        leader = dataclasses.replace(leader, cruise=CruiseSpec())
     maneuvers = exp.maneuvers and tuple(  # every manoeuvre named: events and metrics use it
         m if m.id is not None else dataclasses.replace(m, id=f"{m.kind}-{k}")
         for k, m in enumerate(exp.maneuvers))
     return dataclasses.replace(exp, platoon=platoon, initial=initial, controller=controller,
-                               comms=comms, actuation=actuation, maneuvers=maneuvers or None)
+                               comms=comms, actuation=actuation, leader=leader,
+                               maneuvers=maneuvers or None)
 
 
 def to_dict(exp: Experiment) -> dict:
