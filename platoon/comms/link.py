@@ -305,6 +305,8 @@ class V2VLink:
         ages = self._t - self._held_t[self._age_links]
         if not self._all_valid:  # a vehicle without a predecessor or leader: NaN
             ages[~self._age_valid] = np.nan
+        else:  # the platoon's leader alone has neither
+            ages[0] = ages[self.n] = np.nan
         self._ages.reshape(-1)[:] = ages
         ages[~self._age_valid] = 0.0
         self._age_sum += ages
