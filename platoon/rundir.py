@@ -278,9 +278,11 @@ class TrajectoryLogger:
             self._flush()
 
     def log_steps(self, time_s: np.ndarray, position_m: np.ndarray, speed_mps: np.ndarray,
-                  accel_mps2: np.ndarray, command_mps2: np.ndarray, gap_m: np.ndarray) -> None:
+                  accel_mps2: np.ndarray, command_mps2: np.ndarray, gap_m: np.ndarray,
+                  extra: dict[str, np.ndarray] | None = None) -> None:
         """Buffer many steps at once (``time_s`` shape (k,), the others (k, n)): the file
-        :meth:`log` would write step by step (no plant-specific columns)."""
+        :meth:`log` would write step by step (``extra``: every name given at construction,
+        each (k, n))."""
         done = 0
         total = len(time_s)
         while done < total:
@@ -291,6 +293,8 @@ class TrajectoryLogger:
             for buf, src in ((self._x, position_m), (self._v, speed_mps), (self._a, accel_mps2),
                              (self._u, command_mps2), (self._gap, gap_m)):
                 buf[k:k + take] = src[rows]
+            for name, buf in self._extra_pairs:
+                buf[k:k + take] = extra[name][rows]
             self._k = k + take
             done += take
             if self._k == self.chunk:

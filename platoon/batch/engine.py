@@ -41,8 +41,17 @@ from platoon.batch.system import (
     LeaderCommands,
     batched_protocol,
 )
-from platoon.config import Experiment, desired_offsets, initial_state, spacing_policy, to_dict
-from platoon.control import build_protocol
+from platoon.beacons import controller_accelerations
+from platoon.comms import AGE_COLUMNS
+from platoon.config import (
+    PEER_PROTOCOLS,
+    Experiment,
+    desired_offsets,
+    initial_state,
+    spacing_policy,
+    to_dict,
+)
+from platoon.control import build_protocol, protocol_graphs
 from platoon.divergence import (
     RUNAWAY_COMMAND_MPS2,
     RUNAWAY_ERROR_M,
@@ -80,21 +89,25 @@ class PointResult:
 
 
 class _Record:
-    """Every vehicle's logged steps, held in memory (the batch's trajectories)."""
+    """Every vehicle's logged steps, held in memory (the batch's trajectories); ``extra``:
+    the names of further columns kept for the run directories (the link's ages)."""
 
-    def __init__(self, rows: int, n: int, positions: bool) -> None:
+    def __init__(self, rows: int, n: int, positions: bool, extra: Sequence[str] = ()) -> None:
         self.t = np.empty(rows)
         self.x = np.empty((rows, n)) if positions else None
         self.v, self.a, self.u, self.gap = (np.empty((rows, n)) for _ in range(4))
+        self.extra = {name: np.empty((rows, n)) for name in extra} if positions else {}
         self.k = 0
 
     def log(self, t: float, x: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray,
-            gap: np.ndarray) -> None:
+            gap: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> None:
         k = self.k
         self.t[k] = t
         if self.x is not None:
             self.x[k] = x
         self.v[k], self.a[k], self.u[k], self.gap[k] = v, a, u, gap
+        for name, rows in self.extra.items():
+            rows[k] = extra[name]
         self.k = k + 1
 
 
@@ -174,21 +187,36 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
     step_start = [0.0]
     leaders = LeaderCommands(exps, profiles, step_start)
     x0, v0 = (np.concatenate(a) for a in zip(*(initial_state(e) for e in exps), strict=True))
-    prescribed = np.flatnonzero([e.actuation.leader_lag_s == 0 for e in exps])
+    # as platoon.runner.make_plant: a leader without lag that follows its profile is reset
+    # onto it at rk4 step ends
+    prescribed = np.flatnonzero([e.actuation.leader_lag_s == 0 and e.leader.drive == "profile"
+                                 for e in exps])
     plant = BatchedIdealPlant(
         x0, v0, np.concatenate([np.asarray(e.platoon.length_m, float) for e in exps]), h,
         size=N, ids=[e.platoon.ids for e in exps], integrator=e0.ideal.integrator,
         lag_s=np.concatenate([np.asarray(e.actuation.lag_s, float) for e in exps]),
         leader_state=leaders.state(x0[heads], prescribed) if prescribed.size else None,
-        leader_index=heads[prescribed], lag_model=e0.actuation.lag_model)
+        leader_index=heads[prescribed], lag_model=e0.actuation.lag_model,
+        accel_limits=(lo, hi))
+    # the CC model's engine (lag_model "plexe" on zoh) takes the command unbounded below
+    floor_cmd = lo
+    if e0.actuation.lag_model == "plexe" and e0.ideal.integrator == "zoh":
+        floor_cmd = np.full(n, -np.inf)
     link = None
+    offsets = np.concatenate([desired_offsets(e) for e in exps])
     if e0.comms.enabled:
-        link = BatchedV2VLink(N, exps, np.concatenate([desired_offsets(e) for e in exps]))
+        link = BatchedV2VLink(N, exps, offsets)
+    elif e0.controller.protocol in PEER_PROTOCOLS:
+        # as the runner: the peers read over an ideal link (every step, no delay, no loss)
+        link = BatchedV2VLink(N, exps, offsets, ideal=True)
+    if link is not None:
+        link.listen(*protocol_graphs(protocol))
     third = protocol.order == 3 or getattr(protocol, "uses_acceleration", False)
     sensing = BatchedSensing(N, exps)
     every = e0.output.log_every
     steps = e0.steps
-    record = _Record(-(-steps // every), n, positions=any(d is not None for d in out_dirs))
+    record = _Record(-(-steps // every), n, positions=any(d is not None for d in out_dirs),
+                     extra=AGE_COLUMNS if link is not None else ())
     ended = np.full(B, -1)  # logged rows of a point that has ended (diverged), else -1
     diverged: list = [None] * B
     stats: list = [None] * B
@@ -210,7 +238,7 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
             a = protocol.accel(t, x, v, link=link, a=acc)
         else:
             a = protocol.accel(t, x, v, link=link)
-        u0 = leaders.command(t)
+        u0 = leaders.command(t, v[heads])
         if first[0]:
             first[0] = False
             first[1] = False
@@ -218,12 +246,14 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
             raw[heads] = u0
             if link is not None:
                 link.end_evaluation()
-        u = np.maximum(a, lo)
+        u = np.maximum(a, floor_cmd)
         np.minimum(u, hi, out=u)
         u[heads] = u0
         if sent is not None and not first[1]:
             first[1] = True
-            np.copyto(sent, u)
+            # the controller acceleration each vehicle's packets carry (speeds do not stop
+            # at 0 on the ideal plant)
+            controller_accelerations(u, v, h, False, out=sent)
         return u
 
     bar = None
@@ -251,7 +281,8 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
             new = plant.advance(policy)
             last_u = sent
             if k % every == 0:
-                record.log(t, snap.position_m, snap.speed_mps, new.accel_mps2, raw, snap.gap_m)
+                record.log(t, snap.position_m, snap.speed_mps, new.accel_mps2, raw, snap.gap_m,
+                           link.age_columns() if link is not None else None)
             for b in _runaway(new, raw, spacing, live, N):
                 sl = slice(b * N, (b + 1) * N)
                 found = divergence(t, new.position_m[sl], new.speed_mps[sl], raw[sl],
@@ -264,7 +295,7 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
                 ids = plant.point_ids[b]
                 plant.point_events[b].append(Event(float(t), "diverged", ids[found.vehicle],
                                                    "", found.reason))
-                if link is not None:
+                if e0.comms.enabled:
                     stats[b] = link.point_stats(b)
                 plant.freeze(b)
             snap = new
@@ -273,7 +304,7 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
     if bar is not None:
         bar.close()
     wall = (time.perf_counter() - started) / B
-    if link is not None:
+    if e0.comms.enabled:  # the peers' ideal link has no record (as the runner's)
         for b in np.flatnonzero(live):
             stats[b] = link.point_stats(b)
     err = record.gap[:record.k] - spacing
@@ -351,10 +382,11 @@ def _write_run(out: Path, exp: Experiment, record: _Record, rows: int, sl: slice
     out.mkdir(parents=True, exist_ok=True)
     rd.write_toml(out / rd.CONFIG, to_dict(exp))
     logger = rd.TrajectoryLogger(out / rd.TRAJECTORIES, exp.n, spacing, lo, hi,
-                                 headway_s=headway)
+                                 extra=tuple(record.extra), headway_s=headway)
     try:
         logger.log_steps(record.t[:rows], record.x[:rows, sl], record.v[:rows, sl],
-                         record.a[:rows, sl], record.u[:rows, sl], record.gap[:rows, sl])
+                         record.a[:rows, sl], record.u[:rows, sl], record.gap[:rows, sl],
+                         {name: r[:rows, sl] for name, r in record.extra.items()})
         logger.close()
     except BaseException:
         logger.abort()

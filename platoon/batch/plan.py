@@ -1,18 +1,22 @@
 """Which points can share a batch, and how many fit in one.
 
-A batch is one vectorised system (:mod:`platoon.batch.system`), so its points must share
-its structure — :func:`batch_key`: the platoon size, the step and the horizon, the
-integrator and the lag model, the protocol with its order and operator kinds, whether V2V
-is on (and radar), the logging interval.  Everything else may differ from point to point
-(it becomes one value per vehicle): lengths, limits, spacings, headways, standstill
-distances, lags (the leader's too), operator gains and saturation limits, the peers'
-parameters, the topology and its weights, the initial state, the leader's motion, the V2V
-delay, beacon interval, loss and seed, sensor noise, the seed, ``discard_s``.
+A batch is one vectorised system (:mod:`platoon.batch.system`), so its points must share its
+structure — :func:`batch_key`: the platoon size, the step and the horizon, the integrator
+and the lag model, the protocol with its order and operator kinds, whether V2V is on (and
+radar), the logging interval, which acceleration beacons carry
+(``comms.beacon_acceleration``) and PATH's ``use_prediction``. Everything else may differ
+from point to point (it becomes one value per vehicle): lengths, limits, spacings, headways,
+standstill distances, lags (the leader's too), operator gains and saturation limits, the
+peers' parameters, the topology and its weights, the initial state, the leader's motion and
+how it is driven (``leader.drive``), the V2V delay, beacon interval, loss and seed, sensor
+noise, the seed, ``discard_s``.
 
 :func:`unsupported` says why an experiment cannot be batched at all (then it runs on its
 own, through the sweep machinery): not the ideal plant, an operator whose history or
 gating the batch does not model (``time-varying``, ``delayed``, ``gps``), or a field this
-module does not know (a feature added later) set away from its default.
+module does not know (a feature added later) set away from its default — among them a
+channel other than ``bernoulli`` (``comms.channel``), ``[controller.fallback]``, vehicle
+classes, manoeuvres.
 """
 
 from __future__ import annotations
@@ -42,13 +46,13 @@ MODELLED = frozenset({
     "initial.speeds_mps", "initial.leader_position_m",
     "leader.profile", "leader.speed_mps", "leader.start_s", "leader.step_to_mps",
     "leader.amplitude_mps", "leader.frequency_hz", "leader.frequency_end_hz",
-    "leader.decel_mps2", "leader.file",
+    "leader.decel_mps2", "leader.file", "leader.drive", "leader.cruise",
     "controller.protocol", "controller.topology", "controller.order", "controller.lookahead",
     "controller.leader_weight", "controller.edges", "controller.L1", "controller.L2",
     "controller.L3", "controller.acc", "controller.path_cacc", "controller.ploeg_cacc",
     "controller.consensus",
     "comms.enabled", "comms.delay_s", "comms.beacon_interval_s", "comms.loss", "comms.radar",
-    "comms.seed",
+    "comms.seed", "comms.beacon_acceleration",
     "sensing.position_noise_m", "sensing.speed_noise_mps",
     "actuation.lag_s", "actuation.leader_lag_s", "actuation.lag_model",
     "ideal.integrator",
@@ -111,7 +115,9 @@ def batch_key(exp: Experiment) -> tuple:
     com = exp.comms
     return (exp.n, exp.step_s, exp.steps, exp.ideal.integrator, exp.actuation.lag_model,
             c.protocol, c.order, tuple(getattr(c, label).kind for label in c.operator_labels),
-            com.enabled, com.radar if com.enabled else None, exp.output.log_every)
+            com.enabled, com.radar if com.enabled else None, exp.output.log_every,
+            com.beacon_acceleration,
+            c.path_cacc.use_prediction if c.protocol == "path-cacc" else None)
 
 
 def record_bytes(exp: Experiment, positions: bool) -> int:

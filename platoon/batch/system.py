@@ -27,7 +27,9 @@ its own ``platoon run`` sees.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -37,7 +39,9 @@ import scipy.sparse
 import controllers as ctl
 from controllers import peers
 from controllers.graphs import Graph
-from platoon.comms import V2VLink
+from platoon.comms import Packet, V2VLink
+from platoon.comms.channel import Channel, Links
+from platoon.comms.stats import LinkStats
 from platoon.config import PEER_PROTOCOLS, Experiment, desired_offsets, spacing_policy
 from platoon.control import build_graph
 from platoon.ideal import IdealPlant
@@ -128,9 +132,11 @@ class BatchedIdealPlant(IdealPlant):
                  step_s: float, *, size: int, ids: Sequence[Sequence[str]],
                  integrator: str = "rk4", lag_s: np.ndarray | float = 0.0,
                  leader_state: Callable | None = None,
-                 leader_index: np.ndarray | None = None, lag_model: str = "exact") -> None:
+                 leader_index: np.ndarray | None = None, lag_model: str = "exact",
+                 accel_limits: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         super().__init__(position_m, speed_mps, lengths_m, step_s, integrator=integrator,
                          lag_s=lag_s, leader_state=leader_state, lag_model=lag_model,
+                         accel_limits=accel_limits,
                          ids=tuple(f"{b}:{i}" for b, p in enumerate(ids) for i in p))
         self.size = int(size)
         self.heads = np.arange(0, self.n, self.size)
@@ -195,133 +201,214 @@ class _Draws:
 
 
 @dataclass
-class _Packet:
-    """One beacon step's packet of the points that beacon then."""
+class _Group:
+    """The points of a batch's link that beacon and deliver together: one beacon interval and
+    one delay.  ``links``: their tracked links (each point's, in order, contiguous within
+    the point); ``stats``: those links' :class:`~platoon.comms.stats.LinkStats`."""
 
-    time_s: float
-    x: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    u: np.ndarray
-    ok: np.ndarray  # delivered, one draw per sender
-    delivered: np.ndarray  # senders whose copy has arrived
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    points: np.ndarray
+    beacon: int
+    delay: int
+    lossy: np.ndarray
+    vehicles: np.ndarray
+    links: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    tx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    stats: LinkStats | None = None
+    flight: deque = field(default_factory=deque)
+
+
+class _NoChannel(Channel):
+    """The channel a batched link names: the ``bernoulli`` model, drawn by the link itself
+    from each point's own generator (:class:`BatchedV2VLink`)."""
+
+    def __init__(self) -> None:
+        super().__init__((), ("bernoulli",))
 
 
 class BatchedV2VLink(V2VLink):
     """:class:`platoon.comms.V2VLink` for ``B`` platoons, each with its own channel.
 
-    Per point: delay, beacon interval and loss (from its ``[comms]``) and the loss draws of
-    its own generator (its run's ``comms.seed``); radar is common to the batch.  Reads
-    (prediction of the held packets to the current time, radar edges) are the single
-    link's; a packet sent at step k by a point with delay d arrives at step k + d.
+    The links are the single link's, point by point: every follower's predecessor and its
+    own point's leader, and the edges of the (block-diagonal) graphs the law reads; point
+    ``b``'s links are contiguous and in its own run's order.  Per point: delay, beacon
+    interval and loss (its ``[comms]``) and the ``bernoulli`` draws of its own generator
+    (``default_rng(comms.seed).random(N)`` per beacon, as its run's channel draws them).
+    Points of one beacon interval and delay (a :class:`_Group`) send and deliver together,
+    with their own :class:`~platoon.comms.stats.LinkStats`; reads (prediction of the held
+    packets, radar edges, ``held`` as sent, the law's intermediate values) are the single
+    link's.  :meth:`point_stats` is :meth:`~platoon.comms.V2VLink.stats` of one point.
+
+    ``ideal``: the link the runner gives the peers when ``[comms]`` is off (a packet every
+    step, no delay, no loss, radar on).  Only the ``bernoulli`` channel is batched
+    (:func:`platoon.batch.plan.unsupported` sends any other to a run of its own).
     """
 
-    def __init__(self, size: int, exps: Sequence[Experiment], offsets: np.ndarray) -> None:
+    def __init__(self, size: int, exps: Sequence[Experiment], offsets: np.ndarray, *,
+                 ideal: bool = False) -> None:
         e0 = exps[0]
         h = e0.step_s
-        super().__init__(size * len(exps), h, 0.0, None, 0.0, e0.comms.radar, 0, offsets)
-        self.size = int(size)
         com = [e.comms for e in exps]
-        self.point_delay = np.array([int(round(c.delay_s / h)) for c in com])
-        self.point_beacon = np.array([max(1, int(round((c.beacon_interval_s or h) / h)))
-                                      for c in com])
-        self.point_loss = np.array([float(c.loss) for c in com])
-        self._loss_v = np.repeat(self.point_loss, self.size)
+        super().__init__(size * len(exps), h, offsets=offsets,
+                         radar=True if ideal else e0.comms.radar, channel=_NoChannel(),
+                         beacon_acceleration=e0.comms.beacon_acceleration)
+        self.size = int(size)
+        heads = np.arange(0, self.n, self.size)
+        pred = np.arange(-1, self.n - 1)
+        pred[heads] = -1
+        leader = np.repeat(heads, self.size)
+        leader[heads] = -1
+        self.predecessor, self.leader = pred, leader
+        self._pairs = set()
+        self._add_age_pairs()
+        if ideal:
+            self.point_delay = np.zeros(len(exps), dtype=np.int64)
+            self.point_beacon = np.ones(len(exps), dtype=np.int64)
+            self.point_loss = np.zeros(len(exps))
+        else:
+            self.point_delay = np.array([int(round(c.delay_s / h)) for c in com])
+            self.point_beacon = np.array([max(1, int(round((c.beacon_interval_s or h) / h)))
+                                          for c in com])
+            self.point_loss = np.array([float(c.loss) for c in com])
         lossy = np.flatnonzero(self.point_loss > 0)
         self._draw_of = np.full(len(exps), -1)
         self._draw_of[lossy] = np.arange(lossy.size)
         self._draws = _Draws([com[b].seed for b in lossy], self.size)
-        self._due: dict[int, list[tuple[_Packet, np.ndarray]]] = {}
-        self._same_beacon = bool(np.all(self.point_beacon == self.point_beacon[0]))
-        self._every = np.arange(len(exps))
+        self._groups: list[_Group] = []
+        self._group_of = np.empty(len(exps), dtype=np.int64)
+        for beacon, delay in sorted(set(zip(self.point_beacon.tolist(),
+                                            self.point_delay.tolist(), strict=True))):
+            pts = np.flatnonzero((self.point_beacon == beacon) & (self.point_delay == delay))
+            self._group_of[pts] = len(self._groups)
+            self._groups.append(_Group(pts, beacon, delay, pts[self.point_loss[pts] > 0],
+                                       self._vehicles(pts)))
+        self._now: list[tuple[_Group, Packet]] = []
 
     def _vehicles(self, points: np.ndarray) -> np.ndarray:
         return (points[:, None] * self.size + np.arange(self.size)).ravel()
+
+    def _bind(self, x, v, a, u, t) -> None:
+        super()._bind(x, v, a, u, t)
+        #: the first tracked link of every point (and the end of the last)
+        self.point_links = np.searchsorted(self.links.rx,
+                                           np.arange(len(self._group_of) + 1) * self.size)
+        self._offset_in_group = np.empty(len(self._group_of), dtype=np.int64)
+        for g in self._groups:
+            spans = [np.arange(self.point_links[b], self.point_links[b + 1]) for b in g.points]
+            sizes = np.array([s.size for s in spans])
+            self._offset_in_group[g.points] = np.cumsum(sizes) - sizes
+            g.links = np.concatenate(spans)
+            g.tx = self.links.tx[g.links]
+            g.stats = LinkStats(g.links.size, float(t))
+
+    def _grow(self) -> None:
+        raise RuntimeError("a batched link tracks every graph its law reads before the first "
+                           "step (listen); it does not model membership changes")
 
     def begin_step(self, k: int, t: float, x: np.ndarray, v: np.ndarray, a: np.ndarray,
                    u: np.ndarray | None = None) -> None:
         """:meth:`platoon.comms.V2VLink.begin_step` with each point's beacons and delays."""
         self._step, self._t, self._first = k, float(t), True
         u = np.zeros(self.n) if u is None else np.array(u, float)
-        if not self._held:
-            self._held = {"position": np.array(x, float), "speed": np.array(v, float),
-                          "acceleration": np.array(a, float), "command": u.copy()}
-            self._held_t[:] = t
+        if self.links is None:
+            self._bind(x, v, a, u, t)
         self._current = None
-        if self._same_beacon:
-            beat = self._every if k % self.point_beacon[0] == 0 else self._every[:0]
-        else:
-            beat = np.flatnonzero(k % self.point_beacon == 0)
-        if beat.size:
-            ok = np.ones(self.n, dtype=bool)
-            lossy = beat[self._draw_of[beat] >= 0]
-            if lossy.size:
-                draws = self._draws.next(self._draw_of[lossy])
-                ok[self._vehicles(lossy)] = (draws >= self.point_loss[lossy, None]).ravel()
-            packet = _Packet(float(t), np.array(x, float), np.array(v, float),
-                             np.array(a, float), u, ok, np.zeros(self.n, dtype=bool))
-            self._current = packet
-            for d in np.unique(self.point_delay[beat]):
-                mask = np.zeros(self.n, dtype=bool)
-                mask[self._vehicles(beat[self.point_delay[beat] == d])] = True
-                self._due.setdefault(k + int(d), []).append((packet, mask))
-        for packet, mask in self._due.pop(k, ()):
-            self._deliver_to(packet, mask)
+        self._now = []
+        state = extra = None
+        for g in self._groups:
+            if k % g.beacon:
+                continue
+            if state is None:  # one packet content for every group sending now
+                state, extra = np.array((x, v, a, u), dtype=float), {}
+            sender_ok = ok = None
+            if g.lossy.size:
+                draws = self._draws.next(self._draw_of[g.lossy])
+                sender_ok = np.ones(self.n, dtype=bool)
+                sender_ok[self._vehicles(g.lossy)] = \
+                    (draws >= self.point_loss[g.lossy, None]).ravel()
+                ok = sender_ok[g.tx]
+            p = Packet(k, float(t), k + g.delay, state, ok, sender_ok, extra)
+            self._now.append((g, p))
+            g.flight.append(p)
+        for g in self._groups:
+            while g.flight and g.flight[0].arrival <= k:
+                self._deliver_group(g, g.flight.popleft())
+        ages = self._t - self._held_t[self._age_links]
+        ages[~self._age_valid] = np.nan  # every point's leader has neither
+        self._ages.reshape(-1)[:] = ages
+        ages[~self._age_valid] = 0.0
+        self._age_sum += ages
+        self._age_count += self._age_valid
+        np.fmax(self._age_max, self._ages.reshape(-1), out=self._age_max)
 
-    def _deliver_to(self, p: _Packet, mask: np.ndarray) -> None:
-        ok = p.ok & mask
-        self._held_t[ok] = p.time_s
-        for name, values in (("position", p.x), ("speed", p.v), ("acceleration", p.a),
-                             ("command", p.u)):
-            self._held[name][ok] = values[ok]
+    def _deliver_group(self, g: _Group, p: Packet) -> None:
+        """:meth:`platoon.comms.V2VLink._deliver` on the links of one group."""
+        g.stats.update(p.ok, p.time_s)
+        li, tx = g.links, g.tx
+        if p.ok is not None:
+            li, tx = li[p.ok], tx[p.ok]
+        self._held_t[li] = p.time_s
+        self._held[:, li] = p.state[:, tx]
         for name, values in p.extra.items():
-            self._held_extra[name][ok] = values[ok]
-        p.delivered |= mask
-        self.sent += mask
-        self.delivered += ok
+            self._held_extra[name][li] = values[tx]
+        p.delivered = True
+        self.deliveries += 1
+        self.sent[g.vehicles] += 1
+        self.delivered[g.vehicles] += 1 if p.sender_ok is None else p.sender_ok[g.vehicles]
 
     def _extra(self, signal: str, values: np.ndarray) -> np.ndarray:
         held = self._held_extra.get(signal)
         if held is None:
-            held = self._held_extra[signal] = np.array(values, float)
-        p = self._current
-        if self._first and p is not None and signal not in p.extra:
-            p.extra[signal] = np.array(values, float)
-            now = p.delivered & p.ok  # no delay: this step's own packet is the newest
-            if now.any():
-                held[now] = p.extra[signal][now]
+            held = self._held_extra[signal] = np.array(values, float)[self.links.tx]
+        if self._first and self._now and signal not in self._now[0][1].extra:
+            vals = np.array(values, float)
+            self._now[0][1].extra[signal] = vals  # the dict every group's packet shares
+            for g, p in self._now:
+                if p.delivered:  # no delay: this step's own packet is the newest
+                    li, tx = (g.links, g.tx) if p.ok is None else (g.links[p.ok], g.tx[p.ok])
+                    held[li] = vals[tx]
         return held
 
     def point_stats(self, b: int) -> dict:
-        """:meth:`platoon.comms.V2VLink.stats` of point ``b`` alone."""
-        lo, hi = b * self.size, (b + 1) * self.size
-
-        def share(sent: int, delivered: int) -> float | None:
-            return None if sent == 0 else 1.0 - delivered / sent
-
-        signals: dict[str, dict] = {}
-        for (signal, _), cols in self._v2v_edges.items():
-            mine = cols[(cols >= lo) & (cols < hi)]
-            s = signals.setdefault(signal, {"sent": 0, "delivered": 0})
-            s["sent"] += int(self.sent[mine].sum())
-            s["delivered"] += int(self.delivered[mine].sum())
-        for s in signals.values():
-            s["loss_share"] = share(s["sent"], s["delivered"])
-        sent, delivered = int(self.sent[lo:hi].sum()), int(self.delivered[lo:hi].sum())
-        return {
-            "delay_s": int(self.point_delay[b]) * self.step_s,
-            "beacon_interval_s": int(self.point_beacon[b]) * self.step_s,
-            "loss": float(self.point_loss[b]),
-            "radar": bool(self.radar),
-            "packets_sent": sent,
-            "packets_delivered": delivered,
-            "loss_share": share(sent, delivered),
-            "signals": dict(sorted(signals.items())),
-        }
+        """:meth:`platoon.comms.V2VLink.stats` of point ``b`` alone: the single link's method
+        on a view of the point's links, senders, statistics and ages."""
+        size, n = self.size, self.n
+        lo, hi = int(self.point_links[b]), int(self.point_links[b + 1])
+        g = self._groups[self._group_of[b]]
+        off = int(self._offset_in_group[b])
+        view = object.__new__(V2VLink)
+        view.n, view.step_s, view.radar, view.channel = size, self.step_s, self.radar, \
+            self.channel
+        view.delay_steps, view.beacon_steps = g.delay, g.beacon
+        view.loss = float(self.point_loss[b])
+        view.links = Links(rx=self.links.rx[lo:hi] - b * size,
+                           tx=self.links.tx[lo:hi] - b * size)
+        view.stats_ = _stats_slice(g.stats, slice(off, off + hi - lo))
+        view._v2v_edges = {key: li[(li >= lo) & (li < hi)] - lo
+                           for key, li in self._v2v_edges.items()}
+        view.v2v_links = self.v2v_links[lo:hi]
+        rows = slice(b * size, (b + 1) * size)
+        view.sent, view.delivered = self.sent[rows], self.delivered[rows]
+        both = np.r_[np.arange(b * size, (b + 1) * size), n + np.arange(b * size,
+                                                                         (b + 1) * size)]
+        view._age_sum, view._age_count = self._age_sum[both], self._age_count[both]
+        view._age_max = self._age_max[both]
+        return V2VLink.stats(view)
 
     def stats(self) -> dict:  # pragma: no cover - a batch reports per point
         raise NotImplementedError("a batched link reports per point: point_stats(b)")
+
+
+#: The per-link counters of :class:`~platoon.comms.stats.LinkStats` (one entry per link).
+_LINK_COUNTERS = ("_offset", "_delivered", "run", "_max_run", "_bursts", "last_rx", "_max_gap")
+
+
+def _stats_slice(stats: LinkStats, links: slice) -> LinkStats:
+    """The statistics of some of the links (a copy): what a link tracking only them counts."""
+    stats.flush()
+    out = copy.copy(stats)
+    for name in _LINK_COUNTERS:
+        setattr(out, name, getattr(stats, name)[links].copy())
+    return out
 
 
 class BatchedSensing:
@@ -359,29 +446,40 @@ class BatchedSensing:
 class LeaderCommands:
     """Every point's leader command, one evaluation per distinct leader.
 
-    ``command(t)`` has one entry per point: its run's ``platoon.runner._leader_command``
-    (points with the same ``[leader]``, horizon and leader limits share one).
+    ``command(t, v0)`` has one entry per point: its run's ``u_0 = drive(t, v_0)``
+    (:func:`platoon.leader_drive.leader_drive`, or the profile's command
+    ``platoon.runner._leader_command``), ``v0`` the points' leaders' speeds.  Points whose
+    leader follows its profile with the same ``[leader]``, horizon and leader limits share
+    one evaluation; a closed-loop drive (``fixed-acceleration``, ``cruise-control``) reads its
+    own leader's speed, so each such point has its own.
     """
 
     def __init__(self, exps: Sequence[Experiment], profiles: Sequence[LeaderProfile],
                  step_start: list) -> None:
+        from platoon.leader_drive import leader_drive
         from platoon.runner import _leader_command
 
         keys: dict = {}
         self.of_point = np.empty(len(exps), dtype=np.int64)
-        self.commands = []
+        self.commands: list[tuple[Callable, int | None]] = []
         self.profiles: list[LeaderProfile] = []
         for b, (e, prof) in enumerate(zip(exps, profiles, strict=True)):
+            drive = leader_drive(e, prof)
             key = (prof.spec, prof.duration_s, prof.accel_max_mps2, prof.decel_max_mps2,
-                   e.base_dir if prof.spec.profile == "csv" else None)
+                   e.base_dir if prof.spec.profile == "csv" else None,
+                   None if drive is None else b)
             if key not in keys:
                 keys[key] = len(self.commands)
-                self.commands.append(_leader_command(e, prof, step_start))
+                if drive is None:
+                    self.commands.append((_leader_command(e, prof, step_start), None))
+                else:
+                    self.commands.append((drive, b))
                 self.profiles.append(prof)
             self.of_point[b] = keys[key]
 
-    def command(self, t: float) -> np.ndarray:
-        return np.array([c(t) for c in self.commands])[self.of_point]
+    def command(self, t: float, v0: np.ndarray) -> np.ndarray:
+        return np.array([c(t) if b is None else c(t, v0[b])
+                         for c, b in self.commands])[self.of_point]
 
     def state(self, leader_x0: np.ndarray, points: np.ndarray):
         """``t -> (positions, speeds)`` of the prescribed leaders of ``points`` (the single
