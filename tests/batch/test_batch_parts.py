@@ -82,9 +82,29 @@ def test_plan_batches_groups_by_structure_bounds_memory_and_balances_workers():
     ({"plant": "sumo"}, "plant = 'sumo'"),
     ({"controller": {"L2": {"kind": "delayed", "delay_s": 0.1}}}, "controller.L2.kind"),
     ({"controller": {"L1": {"kind": "time-varying"}}}, "controller.L1.kind"),
+    # the per-link channels and the fallback layer of [comms] (issue 22) run on their own
+    ({"comms": {"enabled": True, "channel": {
+        "models": ["bernoulli", "outages"], "outages": [{"start_s": 1.0, "end_s": 2.0}]}}},
+     "comms.channel.models"),
+    ({"comms": {"enabled": True, "beacon_interval_s": 0.1},
+      "controller": {"fallback": {"mode": "acc", "max_age_s": 0.5, "recover_after_s": 1.0,
+                                  "headway_s": 0.4, "standstill_m": 2.0}}},
+     "controller.fallback"),
 ])
 def test_what_the_batch_does_not_model_runs_on_its_own(over, why):
     assert why in unsupported(experiment(**over))
+
+
+@pytest.mark.parametrize("over", [
+    {"comms": {"beacon_acceleration": "measured"}},
+    {"controller": {"protocol": "path-cacc", "path_cacc": {"use_prediction": True}}},
+])
+def test_what_a_batch_shares_is_in_its_key(over):
+    """Which packet field laws read as the acceleration and PATH's prediction switch the
+    law's reads as a whole: points differing in them go in separate batches."""
+    base = {"controller": {"protocol": over["controller"]["protocol"]}} \
+        if "controller" in over else {}
+    assert batch_key(experiment(**base)) != batch_key(experiment(**over))
 
 
 def test_a_field_the_batch_does_not_know_set_away_from_its_default_is_refused(monkeypatch):
