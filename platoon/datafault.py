@@ -90,14 +90,15 @@ def scan(time_s: float, signals: Iterable[tuple[str, np.ndarray, bool]],
 
 
 def read_fault(time_s: float, snap, cut_in: np.ndarray | None = None,
-               source: str = SUMO_READ) -> DataFault | None:
+               source: str = SUMO_READ, gaps: bool = True) -> DataFault | None:
     """A non-finite plant reading in snapshot ``snap``: position, speed, acceleration, the
-    gap (followers) and, for members with a stranger ahead (``cut_in``), the radar's gap
-    and speed."""
+    gap (followers; not with ``gaps = False``: with manoeuvres a car that follows no one
+    has none) and, for members with a stranger ahead (``cut_in``), the radar's gap and
+    speed."""
     found = scan(time_s, (("position", snap.position_m, False),
                           ("speed", snap.speed_mps, False),
                           ("acceleration", snap.accel_mps2, False),
-                          ("gap", snap.gap_m, True)), source)
+                          *((("gap", snap.gap_m, True),) if gaps else ())), source)
     if found is not None or cut_in is None or not np.count_nonzero(cut_in):
         return found
     return radar_fault(time_s, cut_in, snap.extra.get("radar_gap_m"),

@@ -238,12 +238,14 @@ def simulate(
 
             bar = _progress(exp.steps, quiet, exp.name)
             source = datafault.SUMO_READ if exp.plant == "sumo" else datafault.PLANT_READ
-            fault = datafault.read_fault(snap.time_s, snap, snap.extra.get("cut_in"), source)
+            gaps = timeline is None  # with manoeuvres a car that follows no one has no gap
+            fault = datafault.read_fault(snap.time_s, snap, snap.extra.get("cut_in"), source,
+                                         gaps)
             for k in range(exp.steps if fault is None else 0):
                 if hook is not None and (given := hook(k, snap)) is not None:
                     snap = given
                     if (fault := datafault.read_fault(snap.time_s, snap, snap.extra.get(
-                            "cut_in"), source)) is not None:
+                            "cut_in"), source, gaps)) is not None:
                         break
                 t = snap.time_s
                 step_start[0] = t
