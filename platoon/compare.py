@@ -427,10 +427,15 @@ def _write_report(team: Workers | None, plan: _Plan, done, target: Path, exp: Ex
     rundir.atomic_write_bytes(rd_write, buf.getvalue().encode())
     rundir.atomic_write_bytes(target / "ranking.md", (rk.markdown(context.ranking) + "\n"
                                                       + context.headline + "\n").encode())
+    spread = None
+    if len(plan.seeds) > 1:  # the peak figure: median and min-max over the seeds
+        spread = {}
+        for (label, _, _), (res, _) in zip(plan.runs, done, strict=True):
+            spread.setdefault(label, []).append(res.metrics.to_dict())
     return write_comparison_report(
         [v.run.path for v in views], target, labels=labels, title=exp.name, views=views,
         executor=team.pool if team is not None else None, headline=context.headline,
-        sections=context.sections)
+        sections=context.sections, spread=spread)
 
 
 #: What ``platoon report`` needs to rebuild a comparison's ranking (``comparison.json``).

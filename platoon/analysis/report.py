@@ -289,15 +289,28 @@ def _plot_errors(view: _View, ax: Axes) -> None:
     ax.grid(alpha=0.3)
 
 
-def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]]) -> None:
+def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]],
+                spread: dict[str, list[dict[str, Any]]] | None = None) -> None:
+    """Peak error against the vehicle index, one line per run; with ``spread`` (a
+    controller's records over several seeds, closed-loop traffic) the median line and the
+    min-max band over them."""
     from platoon.analysis.styles import failure_label, style
 
     for k, (label, metrics) in enumerate(items):
         i, p = _peaks(metrics)
         g = metrics["string_stability"]["growth"]["class"]
-        failed = failure_label(metrics)
+        seeds = (spread or {}).get(label) or []
+        failed = next((f for f in map(failure_label, seeds or [metrics]) if f), None)
         # a failed run: hollow markers, dashed line, what ended it (issue 21)
         text = f"{label} ({failed}: no verdict)" if failed else f"{label} ({g})"
+        if len(seeds) > 1:  # median [min-max] over the seeds
+            stack = np.array([_peaks(m)[1] for m in seeds], dtype=float)
+            p = np.nanmedian(stack, axis=0)
+            kw = style(k, failed is not None)
+            ax.fill_between(i, np.maximum(np.nanmin(stack, axis=0), 1e-9),
+                            np.maximum(np.nanmax(stack, axis=0), 1e-9), color=kw["color"],
+                            alpha=0.15, lw=0)
+            text += f", median [min-max] of {len(seeds)} seeds"
         ax.semilogy(i, np.maximum(p, 1e-9), label=text, **style(k, failed is not None))
     _plain_log_labels(ax.yaxis)
     _sparse_minor_ticks(ax.yaxis)
@@ -821,6 +834,7 @@ def write_comparison_report(
     executor: Executor | None = None,
     headline: str | None = None,
     sections: Sequence[str] = (),
+    spread: dict[str, list[dict[str, Any]]] | None = None,
 ) -> Path:
     """Compare several runs: ``out_dir/report.html`` and ``out_dir/metrics.csv``.
 
@@ -847,6 +861,9 @@ def write_comparison_report(
     sections : sequence of str
         HTML placed after the headline (``platoon compare``: the ranking, the disturbance
         every controller met, the cut-ins), before the metrics table.
+    spread : dict, optional
+        Per label, its records over several seeds (closed-loop traffic): the peak-error
+        figure draws their median and min-max band.
 
     Returns
     -------
@@ -876,7 +893,7 @@ def write_comparison_report(
 
     vmax = max(_max_peak(m) for _, m in items) or 1.0  # one colour scale for all runs
     jobs = [
-        partial(_figure, _plot_peaks, items, size=(FIGURE_WIDTH_IN, 4.2)),
+        partial(_figure, _plot_peaks, items, spread, size=(FIGURE_WIDTH_IN, 4.2)),
         partial(_column, _plot_errors, labels, views, True, 2.4),
         partial(_column, _plot_heatmap, labels, views, False, 2.4, vmax=vmax),
         partial(_column, _plot_speeds, labels, views, True, 2.4),
