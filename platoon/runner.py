@@ -20,9 +20,11 @@ import pandas as pd
 
 from platoon import __version__, datafault
 from platoon import rundir as rd
-from platoon.comms import CutInLink, CutIns, Sensing, V2VLink
+from platoon.beacons import controller_accelerations
+from platoon.comms import CutInLink, CutIns, Sensing, V2VLink, build_link
 from platoon.config import (
     NATIVE_PROTOCOLS,
+    PEER_PROTOCOLS,
     SUMO_MODEL_HEADWAY_S,  # noqa: F401 - re-exported (it was defined here)
     Experiment,
     desired_offsets,
@@ -32,12 +34,19 @@ from platoon.config import (
     spacing_policy,
     to_dict,
 )
-from platoon.control import build_protocol
+from platoon.control import (
+    build_protocol,
+    comms_record,
+    fallback_events,
+    log_columns,
+    protocol_graphs,
+)
 from platoon.divergence import divergence
 from platoon.energy import energy_meter, traction_limit
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
 from platoon.leader import LeaderProfile, leader_profile
+from platoon.leader_drive import leader_drive
 from platoon.maneuvers import MEMBERSHIP_COLUMNS, Timeline, expand
 from platoon.plant import Event, Plant
 
@@ -74,7 +83,8 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
     if exp.plant == "ideal":
         traction = traction_limit(exp)  # power-limited acceleration (vehicle classes)
         leader_state = None
-        if exp.actuation.leader_lag_s == 0 and (traction is None or not traction.limited[0]):
+        if exp.actuation.leader_lag_s == 0 and exp.leader.drive == "profile" and (
+                traction is None or not traction.limited[0]):
             prof = leader_profile(exp)
             leader_state = lambda t: (x0[0] + prof.distance(t), prof.speed(t))  # noqa: E731
         return IdealPlant(
@@ -82,11 +92,20 @@ def make_plant(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             integrator=exp.ideal.integrator, lag_s=np.asarray(exp.actuation.lag_s, float),
             leader_state=leader_state, ids=tuple(exp.platoon.ids),
             lag_model=exp.actuation.lag_model, traction=traction,
+            accel_limits=(-np.asarray(exp.platoon.decel_max_mps2, float),
+                          np.asarray(exp.platoon.accel_max_mps2, float)),
         )
     from platoon.preflight import with_partial_outputs
     from platoon.sumo import SumoPlant, sumo_setup  # the SUMO plant is loaded only when asked for
 
     return SumoPlant(with_partial_outputs(sumo_setup(exp, file, out_dir)))
+
+
+def _profile_command(exp: Experiment, leader: LeaderProfile, step_start: list):
+    """``leader.drive = "profile"``: ``(t, v_0) -> u_0`` of :func:`_leader_command` (the
+    leader's own speed does not enter)."""
+    command = _leader_command(exp, leader, step_start)
+    return lambda t, v0: command(t)
 
 
 def _leader_command(exp: Experiment, leader: LeaderProfile, step_start: list):
@@ -154,14 +173,29 @@ def simulate(
     nan_row = np.full(n, np.nan)
     lo = -np.asarray(exp.platoon.decel_max_mps2, float)
     hi = np.asarray(exp.platoon.accel_max_mps2, float)
+    # the CC model's engine (lag_model "plexe" on a sampled plant) takes the command unbounded
+    # below and clamps its own output (platoon.plant.DiscreteLag): clip the command above only
+    floor_cmd = lo
+    if exp.actuation.lag_model == "plexe" and (exp.plant == "sumo"
+                                               or exp.ideal.integrator == "zoh"):
+        floor_cmd = np.full(n, -np.inf)
     spacing, headway = spacing_policy(exp)
     step_start = [0.0]
-    lead_cmd = _leader_command(exp, leader, step_start)
+    lead_cmd = leader_drive(exp, leader) or _profile_command(exp, leader, step_start)
     link = None
-    if exp.comms.enabled:
-        c = exp.comms
-        link = V2VLink(n, exp.step_s, c.delay_s, c.beacon_interval_s, c.loss, c.radar, c.seed,
-                       offsets=desired_offsets(exp))
+    c = exp.comms
+    if c.enabled:
+        link = build_link(exp, desired_offsets(exp), protocol_graphs(protocol))
+    elif exp.controller.protocol in PEER_PROTOCOLS:
+        # the peers are V2V laws: without a channel model, an ideal one (a packet every step,
+        # no delay, no loss), so that they read the leader's command too
+        link = V2VLink(n, exp.step_s, offsets=desired_offsets(exp),
+                       beacon_acceleration=c.beacon_acceleration)
+        link.listen(*protocol_graphs(protocol))
+    if link is not None and timeline is not None:
+        # the radar and the ages of information follow the members
+        link.set_predecessors(timeline.pred)
+    native = exp.controller.protocol in NATIVE_PROTOCOLS
     third = protocol.order == 3 or getattr(protocol, "uses_acceleration", False)
     cut_ins = CutIns(spacing) if exp.plant == "sumo" else None
     cut_link = CutInLink(cut_ins) if cut_ins is not None else None
@@ -189,8 +223,9 @@ def simulate(
                 (*(c for c in snap.extra if c not in meter.consumes), *meter.columns)
             if timeline is not None:  # the membership each row was controlled with
                 logged += tuple(c for c in MEMBERSHIP_COLUMNS if c not in logged)
+            columns = log_columns(link, protocol)  # age of information, fallback state
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
-                                         extra=logged, headway_s=headway)
+                                         extra=(*logged, *columns(None)), headway_s=headway)
             raw = np.zeros(n)
             last_u = None
             sent = np.zeros(n) if link is not None else None  # the applied (saturated) command
@@ -211,12 +246,12 @@ def simulate(
                     a = protocol.accel(t, x, v, link=lk, a=acc)
                 else:
                     a = protocol.accel(t, x, v, link=lk)
-                u0 = lead_cmd(t)
                 head = 0
                 if timeline is not None:  # vehicles outside the laws: their own commands
                     mask, own = timeline.commands(x, v, *radar)
                     a = np.where(mask, own, a)
                     head = timeline.head  # a front join hands the profile to the joiner
+                u0 = lead_cmd(t, v[head])
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
                     # flags it saturated when outside [lo, hi])
@@ -226,16 +261,16 @@ def simulate(
                     raw[head] = u0
                     if link is not None:
                         link.end_evaluation()
-                u = np.maximum(a, lo)
+                u = np.maximum(a, floor_cmd)
                 np.minimum(u, hi, out=u)
                 u[head] = u0
                 if sent is not None and not first[1]:
                     first[1] = True
-                    np.copyto(sent, u)  # the command each vehicle's packets carry
-                    if floor:  # a car stops, it does not reverse: what it can ask for
-                        np.maximum(sent, -v / exp.step_s, out=sent)
+                    # the controller acceleration each vehicle's packets carry
+                    controller_accelerations(u, v, exp.step_s, floor, out=sent)
                 return u
 
+            switching = hasattr(protocol, "events")
             bar = _progress(exp.steps, quiet, exp.name)
             source = datafault.SUMO_READ if exp.plant == "sumo" else datafault.PLANT_READ
             gaps = timeline is None  # with manoeuvres a car that follows no one has no gap
@@ -276,11 +311,15 @@ def simulate(
                 first[0] = True
                 new = plant.advance(policy)
                 last_u = sent
+                if native:  # what SUMO's own controllers commanded (plant.native_commands)
+                    raw[1:] = plant.native_commands[1:]
                 extra = snap.extra if meter is None else meter.step(snap, new)
                 if k % every == 0:
                     logger.log(t, snap.position_m, snap.speed_mps,
                                new.accel_mps2 if new is not None else nan_row, raw,
-                               snap.gap_m, extra)
+                               snap.gap_m, columns(extra))
+                if switching:
+                    plant.events.extend(fallback_events(protocol, exp.platoon.ids))
                 if bar is not None:
                     bar.update(1)
                 if new is None:
@@ -317,14 +356,15 @@ def simulate(
     wall = time.perf_counter() - started
     if not record:
         return RunResult(out_dir, status, None)
+    comms = comms_record(link if c.enabled else None, protocol)
     metrics = _metrics(out_dir, exp).with_run(
         status=status,
         wall_time_s=wall,
         platoon_version=__version__,
         sumo_version=list(getattr(plant, "version", None) or []) or None,
         diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
-        comms={**link.stats(), "leader_beacon": datafault.leader_beacon_text(sumo_leader)}
-        if link is not None else None,
+        comms=None if comms is None else
+        {**comms, "leader_beacon": datafault.leader_beacon_text(sumo_leader)},
         data_fault=fault.as_metrics(tuple(exp.platoon.ids)) if fault else None,
     )
     from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
@@ -347,7 +387,8 @@ def simulate(
 def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, exp: Experiment,
               timeline: Timeline | None = None):
     """What the divergence check finds in the step that started at ``t``, or None."""
-    law = None if exp.controller.protocol in NATIVE_PROTOCOLS else raw  # SUMO's: NaN
+    # the followers' commands: the law's, or what SUMO's own controllers commanded
+    law = raw
     x, v = new.position_m, new.speed_mps
     if timeline is not None:  # only the laws' commands; vehicles gone at an exit are no sign
         law = np.where(timeline.in_law, raw, 0.0)

@@ -14,6 +14,7 @@ import platoon.runner as runner
 from platoon import datafault
 from platoon.cli import main
 from platoon.comms import V2VLink
+from platoon.comms import build as comms_build
 from platoon.config import experiment_from_dict, to_dict
 from platoon.rundir import write_toml
 from platoon.runner import simulate
@@ -77,11 +78,11 @@ def test_a_nan_received_over_v2v_is_a_data_fault_not_divergence(tmp_path, monkey
     class Corrupt(V2VLink):
         def _deliver(self, p):
             if p.step == 20:
-                p.u = np.array(p.u, float)
-                p.u[1] = np.nan  # platoon.1's command, which Ploeg's platoon.2 reads
+                p.state = np.array(p.state, float)
+                p.state[3, 1] = np.nan  # platoon.1's command, which Ploeg's platoon.2 reads
             super()._deliver(p)
 
-    monkeypatch.setattr(runner, "V2VLink", Corrupt)
+    monkeypatch.setattr(comms_build, "V2VLink", Corrupt)
     res = simulate(experiment_from_dict(IDEAL), tmp_path / "run")
     # sent at 2.0 s, received 0.1 s later, read by the law of the step from 2.1 s
     _check_fault(res, "platoon.1", "command", datafault.RECEIVED, 2.1)
@@ -139,7 +140,8 @@ def test_a_traffic_leaders_beacons_carry_its_realised_acceleration(tmp_path, mon
                 seen.append((float(u[0]), float(a[0])))
             super().begin_step(k, t, x, v, a, u)
 
-    monkeypatch.setattr(runner, "V2VLink", Spy)
+    monkeypatch.setattr(runner, "V2VLink", Spy)  # the peers' ideal link
+    monkeypatch.setattr(comms_build, "V2VLink", Spy)  # [comms] enabled
     exp = experiment_from_dict({**IDEAL, "plant": "sumo", "duration_s": 6.0,
                                 "controller": {"protocol": "path-cacc"},
                                 "leader": {"profile": "traffic", "speed_mps": 20.0},
