@@ -262,14 +262,17 @@ def _cmd_report(args) -> int:
         if not d.is_dir():
             raise InputError("not a directory (expected a run, comparison or sweep directory)",
                              file=str(d))
-    import time
 
-    started = time.time()
+    def tables(d: Path) -> dict[Path, tuple[int, int]]:  # the .csv/.md files and their stamps
+        return {f: (f.stat().st_mtime_ns, f.stat().st_size) for f in d.rglob("*")
+                if f.is_file() and f.suffix in (".csv", ".md")}
+
+    before = {f: st for d in args.dirs for f, st in tables(d).items()}
     paths = build_reports(args.dirs)
     if not args.quiet:  # what was written, where (issue 21: it said nothing of it)
         for p in paths:
-            also = sorted(f.name for f in p.parent.iterdir() if f.is_file() and f != p
-                          and f.suffix in (".csv", ".md") and f.stat().st_mtime >= started - 1)
+            also = sorted(f.name for f, st in tables(p.parent).items()
+                          if f.parent == p.parent and before.get(f) != st)
             print(f"wrote {p}" + (f" (and {', '.join(also)} beside it)" if also else ""))
     return 0
 

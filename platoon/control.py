@@ -199,6 +199,10 @@ FALLBACK_USERS = {"acc": (*CONSENSUS_PROTOCOLS, *PEER_PROTOCOLS), "estimated": (
 _MODE_FIELDS = {"acc": tuple(ACC_DEFAULTS), "estimated": tuple(ESTIMATOR_DEFAULTS)}
 
 
+#: What a comparison says of SUMO's CACC model on a lossy channel (platoon.fairness).
+CHANNEL_NOT_REACHING = "the V2V channel's losses do not reach it"
+
+
 def check_fallback_user(exp: Experiment, file: str = "<experiment>") -> None:
     """Refuse a fallback mode the experiment's law cannot use, and a lossy channel for a law
     it does not reach (when the protocol is built: ``platoon compare`` changes the protocol
@@ -209,14 +213,15 @@ def check_fallback_user(exp: Experiment, file: str = "<experiment>") -> None:
     com = exp.comms
     lossy = com.loss > 0 or any(m != "bernoulli" for m in com.channel.models)
     # the CC model's followers get their beacons through platoon.sumo.ccfeed, with the
-    # bernoulli channel's losses (platoon.beacons.check_cc_feed refuses the other models)
-    if protocol in NATIVE_PROTOCOLS and not protocol.startswith("cc-") and com.enabled \
-            and lossy:
-        raise InputError(f"{protocol!r} is SUMO's own C++, which reads its neighbours "
-                         "through SUMO, not through the V2V link: the channel "
-                         f"(loss {com.loss:g}, models {list(com.channel.models)!r}) would not "
-                         "reach it; compare its Python twin, or give it a lossless link",
-                         file=file, field="comms.channel.models")
+    # bernoulli channel's losses (platoon.beacons.check_cc_feed refuses the other models);
+    # SUMO's CACC model reads its predecessor through SUMO: shown, as its missing lag is
+    # (SUMO's ACC model reads the radar only, as the Python acc does: nothing to ignore)
+    if protocol == "sumo-cacc" and com.enabled and lossy:
+        warnings.warn(f"{file}: {CHANNEL_NOT_REACHING} (loss {com.loss:g}, models "
+                      f"{list(com.channel.models)!r}): 'sumo-cacc' is SUMO's CACC model, "
+                      "which reads its predecessor through SUMO, not through the V2V link "
+                      "(compared with the others it is 'not comparable: "
+                      f"{CHANNEL_NOT_REACHING}')", UserWarning, stacklevel=2)
     if fb is None or fb.mode == "off":
         return
     if protocol in NATIVE_PROTOCOLS:

@@ -129,3 +129,26 @@ def test_a_lossy_channel_is_refused_for_sumos_own_controllers(tmp_path, capsys):
                            capsys)
     assert_refused(code, err, "comms.channel.models: ", "would not reach it")
     assert not out.exists()
+
+
+def test_sumos_acc_takes_a_lossy_channel_and_its_cacc_is_shown_not_comparable(tmp_path):
+    """SUMO's ACC model reads the radar only (as the Python acc does): a lossy channel has
+    nothing to reach, so it runs. SUMO's CACC model reads its predecessor through SUMO: the
+    losses do not reach it, which the run warns of and a comparison shows (issue 21's
+    rule for what a controller cannot honour), instead of refusing the whole comparison."""
+    from platoon.config import load_experiment
+    from platoon.control import CHANNEL_NOT_REACHING, check_fallback_user
+    from platoon.fairness import not_comparable
+    from platoon.runner import with_protocol
+
+    merge = SCENARIOS / "experiments" / "merge-traffic.toml"
+    exp = load_experiment(merge)
+    assert exp.comms.enabled and exp.comms.loss > 0
+    acc, cacc = with_protocol(exp, "sumo-acc"), with_protocol(exp, "sumo-cacc")
+    check_fallback_user(acc)  # no warning, no refusal
+    assert CHANNEL_NOT_REACHING not in not_comparable(acc)
+    with pytest.warns(UserWarning, match="losses do not reach it"):
+        check_fallback_user(cacc)
+    assert CHANNEL_NOT_REACHING in not_comparable(cacc)
+    lossless = with_protocol(load_experiment(merge, {"comms": {"loss": 0.0}}), "sumo-cacc")
+    assert CHANNEL_NOT_REACHING not in not_comparable(lossless)
