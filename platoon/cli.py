@@ -45,10 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
                        "leader-predecessor or actuation.lag_s=0.5 (VALUE is a TOML value; "
                        "repeatable)")
 
+    def matched(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--matched-spacing", type=_gap, metavar="GAP", dest="matched",
+                       help="every controller's desired gap at the cruise speed "
+                       "(leader.speed_mps) is GAP m: time-headway policies get the headway "
+                       "that gives it (platoon.matched_spacing_m)")
+
     p = sub.add_parser("run", help="run one experiment")
     p.add_argument("experiment", type=Path, help="experiment TOML file")
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>)")
     p.add_argument("--plant", choices=("ideal", "sumo"), help="override the file's plant")
+    matched(p)
     overrides(p)
     common(p)
     large(p)
@@ -62,6 +69,17 @@ def build_parser() -> argparse.ArgumentParser:
                    "naive)")
     p.add_argument("--out", type=Path, help="output directory (default runs/<name>-compare)")
     p.add_argument("--plant", choices=("ideal", "sumo"))
+    p.add_argument("--traffic", choices=("replay", "closed-loop"),
+                   help="on traffic: every controller meets a reference run's recorded "
+                   "disturbance (replay, the default), or the traffic reacts to each "
+                   "(closed-loop, with --seeds)")
+    p.add_argument("--seeds", type=_seed_list, metavar="S1,S2,...",
+                   help="closed-loop traffic: one run per seed, median and min-max in the "
+                   "ranking")
+    p.add_argument("--reference", metavar="CONTROLLER",
+                   help="replay: the controller of the reference run whose traffic is "
+                   "recorded (default: the file's protocol)")
+    matched(p)
     overrides(p)
     common(p)
     large(p)
@@ -101,6 +119,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of integer "
+                                         "seeds (e.g. 1,2,3)") from None
+    if not seeds or any(not 0 <= x <= 2**31 - 1 for x in seeds):
+        raise argparse.ArgumentTypeError(f"{text!r}: seeds are integers in 0..{2**31 - 1}")
+    return seeds
+
+
+def _gap(text: str) -> float:
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of metres") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: a gap is a finite number of metres > 0")
+    return value
+
+
 def _paper_help() -> str:
     from platoon.paper import describe_cases
 
@@ -113,6 +154,8 @@ def _overrides(args) -> dict | None:
     from platoon.schema import tomllib
 
     over: dict = {"plant": args.plant} if args.plant else {}
+    if getattr(args, "matched", None) is not None:
+        over["platoon"] = {"matched_spacing_m": args.matched}
     for item in args.set:
         key, sep, text = item.partition("=")
         parts = key.strip().split(".")
@@ -154,6 +197,11 @@ def _cmd_run(args) -> int:
         res = dataclasses.replace(res, path=out)
     if not args.quiet:
         _summary(res)
+    if res.status == "data-fault":  # not physics: the run's data failed (exit status 1)
+        fault = (res.metrics.get("data_fault") or {}).get("text", "a non-finite signal")
+        print(f"platoon: data fault: {fault}; the run stopped at "
+              f"{res.metrics['data_fault']['time_s']:.4g} s ({res.path})", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -164,9 +212,10 @@ def _summary(res) -> None:
     outcome = run_outcome(res.metrics, _config_of(res.path), res.events)
     print(f"{res.path}: status {res.status}. {outcome['text']}"
           + ("" if outcome["complete"] else " (the figures below are partial)"))
-    if res.status == "diverged":  # no growth verdict from a run that blew up
+    if res.status in ("diverged", "data-fault"):  # no growth verdict from such a run
         row = {k: v for k, v in row.items() if k != "growth"}
-    for key in ("growth", "head_to_tail_linf", "max_peak_error_m", "min_gap_m", "collisions"):
+    for key in ("stability_note", "growth", "head_to_tail_linf", "max_peak_error_m",
+                "min_gap_m", "collisions"):
         if row.get(key) is not None:
             print(f"  {key}: {row[key]}")
     if res.metrics.maneuvers:  # the figures above are by vehicle index; these by manoeuvre
@@ -192,7 +241,8 @@ def _cmd_compare(args) -> int:
     over = _overrides(args)
     protocols = [p.strip() for p in args.controllers.split(",") if p.strip()]
     report = compare(args.experiment, protocols, args.out, overrides=over,
-                     overwrite=args.overwrite, quiet=args.quiet, allow_large=args.allow_large)
+                     overwrite=args.overwrite, quiet=args.quiet, allow_large=args.allow_large,
+                     traffic=args.traffic, seeds=args.seeds, reference=args.reference)
     if not args.quiet:
         print(f"comparison report: {report}")
     return 0
@@ -212,10 +262,18 @@ def _cmd_report(args) -> int:
         if not d.is_dir():
             raise InputError("not a directory (expected a run, comparison or sweep directory)",
                              file=str(d))
+
+    def tables(d: Path) -> dict[Path, tuple[int, int]]:  # the .csv/.md files and their stamps
+        return {f: (f.stat().st_mtime_ns, f.stat().st_size) for f in d.rglob("*")
+                if f.is_file() and f.suffix in (".csv", ".md")}
+
+    before = {f: st for d in args.dirs for f, st in tables(d).items()}
     paths = build_reports(args.dirs)
-    if not args.quiet:
+    if not args.quiet:  # what was written, where (issue 21: it said nothing of it)
         for p in paths:
-            print(p)
+            also = sorted(f.name for f, st in tables(p.parent).items()
+                          if f.parent == p.parent and before.get(f) != st)
+            print(f"wrote {p}" + (f" (and {', '.join(also)} beside it)" if also else ""))
     return 0
 
 

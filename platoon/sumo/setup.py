@@ -203,6 +203,8 @@ class SumoSetup:
     native_settings : tuple of (key, value)
         CC-model parameters set on every follower at insertion
         (``vehicle.setParameter(id, "carFollowModel.<key>", value)``).
+    cut_ins : tuple of :class:`platoon.sumo.strangers.ScriptedCutIn`
+        Recorded cut-ins replayed as scripted strangers (``[sumo] cut_ins``).
     native_feed : FeedSpec, optional
         The channel through which the CC model's followers get their neighbours' beacons
         (:mod:`platoon.sumo.ccfeed`).
@@ -258,6 +260,7 @@ class SumoSetup:
     native: str | None = None
     native_vtype: tuple[tuple[str, str], ...] = ()
     native_settings: tuple[tuple[str, str], ...] = ()
+    cut_ins: tuple = ()
     native_feed: FeedSpec | None = None
     #: per member: its departure lane (None: the route's) and its own extra vType
     #: attributes (the joiners of manoeuvres, :mod:`platoon.maneuvers`)
@@ -540,6 +543,7 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             lag_s=exp.actuation.lag_s,
             lag_model=exp.actuation.lag_model,
             **native_controller(exp, file),
+            cut_ins=scripted_cut_ins(exp, file),
             leader_mode="traffic" if exp.leader.profile == "traffic" else "commanded",
             vehicle_ids=tuple(exp.platoon.ids) if exp.platoon.ids else None,
             warmup_s=warmup,
@@ -566,6 +570,16 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
         raise
 
 
+def scripted_cut_ins(exp: Experiment, file: str = "<experiment>") -> tuple:
+    """The recorded cut-ins of ``[sumo] cut_ins`` (read and checked), or ``()``."""
+    if exp.sumo.cut_ins is None:
+        return ()
+    from platoon.disturbance import load_cut_ins
+
+    path = Path(exp.sumo.cut_ins)
+    if not path.is_absolute() and exp.base_dir:
+        path = Path(exp.base_dir) / path
+    return load_cut_ins(path, exp)
 def _joiners(exp: Experiment) -> dict:
     """The departure lanes and vTypes of the joiners of manoeuvres (none: empty)."""
     from platoon.maneuvers import joiner_lanes, joiner_vtypes, members_of
