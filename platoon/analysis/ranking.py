@@ -173,9 +173,11 @@ def rank(entries: list[Entry], mode: str = "") -> Ranking:
         reasons[e.label] = why
         cells[e.label] = {c.key: _spread([p[0][c.key] for p in per]) for c in COLUMNS}
     eligible = [e.label for e in entries if not e.not_comparable]
+    realised = {e.label for e in entries if _realised(e)}
     leaders, verdicts = {}, {}
     for c in COLUMNS:
-        cand = [k for k in eligible if cells[k][c.key][0] is not None]
+        cand = [k for k in eligible if cells[k][c.key][0] is not None
+                and not (c.key == "peak_u" and k in realised)]  # not a command: no contest
         leaders[c.key] = _leaders(c, cand, cells, seeds)
         verdicts[c.key] = _verdict(c, leaders[c.key], cand, cells)
     # the safest: lexicographic over the safety columns, each narrowing the leaders
@@ -245,6 +247,13 @@ def _verdict(c: Column, group: list[str], cand: list[str], cells: dict) -> tuple
         "of the best (or overlapping over the seeds)")
 
 
+def _realised(entry: Entry) -> bool:
+    """The entry's ``command_mps2`` is the realised acceleration (SUMO's ACC and CACC models
+    expose no command: ``comfort.command_source``), so its peak |u| is no command's."""
+    return any((r.get("comfort") or {}).get("command_source") == "realised"
+               for r in entry.records)
+
+
 def _cell(rk: Ranking, label: str, c: Column) -> str:
     med, lo, hi = rk.cells[label][c.key]
     if med is None:
@@ -257,6 +266,8 @@ def _cell(rk: Ranking, label: str, c: Column) -> str:
     text = c.fmt.format(med)
     if rk.seeds > 1 and lo is not None:
         text += f" [{c.fmt.format(lo)}–{c.fmt.format(hi)}]"
+    if c.key == "peak_u" and any(_realised(e) for e in rk.entries if e.label == label):
+        text += " (realised acceleration)"
     return text
 
 

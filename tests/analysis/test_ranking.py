@@ -110,3 +110,22 @@ def test_a_run_that_stopped_on_data_or_divergence_has_no_figures(status):
     r = rk.rank([rk.Entry("x", [record(status=status, complete=False)]),
                  rk.Entry("y", [record()])])
     assert all(v == (None, None, None) for v in r.cells["x"].values())
+
+
+def test_a_realised_acceleration_is_labelled_and_does_not_compete_with_commands():
+    """SUMO's ACC/CACC models expose no command: their peak |u| is the realised
+    acceleration (comfort.command_source), which is not a command: labelled, no winner's
+    place in that column, every other column as before."""
+    sumo = record(peak_u=0.5, min_gap=20.0)
+    sumo["comfort"]["command_source"] = "realised"
+    law = record(peak_u=2.0)
+    law["comfort"]["command_source"] = "law"
+    r = rk.rank([rk.Entry("sumo-acc", [sumo]), rk.Entry("acc", [law]),
+                 rk.Entry("ploeg-cacc", [record(peak_u=3.0)])])
+    assert r.winners["peak_u"] == "acc"
+    assert "sumo-acc" not in r.leaders["peak_u"]
+    assert r.safest == ["sumo-acc"]  # the safety columns still count it
+    rows = {row[0]: row for row in rk.table_rows(r)}
+    col = 1 + [c.key for c in rk.COLUMNS].index("peak_u")
+    assert rows["sumo-acc"][col] == "0.50 (realised acceleration)"
+    assert rows["acc"][col] == "2.00"
