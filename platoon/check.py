@@ -82,6 +82,8 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
         res.route_length_m = float(road.length_m)
         res.starts = plant.start_places()
         res.traffic = plant.traffic()
+        live = plant.signals()
+        programmes = live.programmes if live is not None else {}
     out.append(f"network: {road.net_file}")
     out.append(f"route: {road.source}; {len(road.edges)} edges, {road.length_m:.1f} m")
     shown = range(len(road.edges)) if len(road.edges) <= MAX_EDGES_SHOWN else [
@@ -96,9 +98,12 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
             change = f" -> {road.exit_lanes[k]} (the platoon changes lanes here, as a unit)"
         out.append(f"  {road.offsets[k]:9.1f} m  edge {e}  lane {lane}{change}  "
                    f"({road.lane_lengths[k]:.1f} m)")
-    if road.signals:
-        out.append("  traffic lights: " + ", ".join(f"{tls} at {x:.1f} m"
-                                                   for x, tls in road.signals))
+    if road.stop_lines:  # each signal, its programme and what the leader does there
+        from platoon.leader import leader_profile
+        from platoon.signals import describe
+
+        out += describe(road.stop_lines, programmes, exp, leader_profile(exp),
+                        float(snap.position_m[0]))
     else:
         out.append("  traffic lights: none")
     out.append(f"members (inserted after a {setup.warmup_s:g} s warm-up, at SUMO time "

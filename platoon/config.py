@@ -93,6 +93,12 @@ class PlatoonSpec:
     standstill_m: Number = 2.0
     min_gap_m: float = 2.5
     ids: tuple[str, ...] | None = None
+    #: Followers at a red (SUMO): ``as-unit`` (they follow their law across, every red
+    #: crossing recorded) or ``split`` (:mod:`platoon.signals`); default ``as-unit`` on SUMO.
+    at_signal: Literal["as-unit", "split"] | None = None
+    #: The comfortable deceleration of a stop at a signal (the ``obey`` leader's, a
+    #: splitting follower's test) [m/s^2]; default min(3, decel_max_mps2).
+    stop_decel_mps2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -127,6 +133,10 @@ class LeaderSpec:
     frequency_end_hz: float | None = None
     decel_mps2: float = 3.0
     file: str | None = None
+    #: At traffic signals (SUMO): ``obey`` caps the profile by a comfortable stop at a red
+    #: (or a yellow it cannot clear) and resumes it at green; ``ignore`` drives the profile
+    #: through, every red crossed recorded (:mod:`platoon.signals`). Default ``obey`` on SUMO.
+    signals: Literal["obey", "ignore"] | None = None
 
 
 @dataclass(frozen=True)
@@ -277,6 +287,13 @@ class SumoSpec:
     background_traffic: bool | None = None
     vtype: dict[str, str | float] | None = None
     leader_vtype: dict[str, str | float] | None = None
+    #: A plain network instead of ``sumocfg``/``scenario``: the ``.net.xml`` (or ``.gz``),
+    #: optional route and additional files, and background trips from SUMO's
+    #: ``randomTrips.py`` at this rate [vehicles/h] (:mod:`platoon.sumo.plain`).
+    net: str | None = None
+    routes: tuple[str, ...] | None = None
+    additional: tuple[str, ...] | None = None
+    random_trips_veh_per_h: float | None = None
 
 
 @dataclass(frozen=True)
@@ -359,7 +376,9 @@ def experiment_from_dict(data: dict, file: str = "<experiment>") -> Experiment:
     """Validate a nested dict (a parsed experiment file) and resolve every default."""
     exp = Loader(file).load(Experiment, data, "")
     validate(exp, file)
-    return resolve(exp, file)
+    from platoon.signals import resolve_settings  # traffic signals (issue 26)
+
+    return resolve_settings(resolve(exp, file))
 
 
 def merge_tables(base: dict, over: dict) -> dict:
@@ -693,6 +712,9 @@ def validate(exp: Experiment, file: str) -> None:
     if "--random" in s.extra_args:
         raise InputError("'--random' is refused: runs must be reproducible; use seed", file=file,
                          field="sumo.extra_args")
+    from platoon.signals import validate_settings  # traffic signals (issue 26)
+
+    validate_settings(exp, file)
 
 
 def resolve(exp: Experiment, file: str) -> Experiment:

@@ -208,13 +208,13 @@ def check_road(exp: Experiment, file: str, roads: dict | None = None) -> None:
             raise InputError(f"{exp.platoon.size} vehicles do not fit: {exc.reason}", file=file,
                              field="platoon.size") from None
         raise
-    if not setup.sumocfg.is_file():
-        raise InputError(f"no such SUMO configuration: {setup.sumocfg}", file=file,
+    if not setup.source.is_file():
+        raise InputError(f"no such SUMO configuration: {setup.source}", file=file,
                          field="sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario")
     # the road depends on where the platoon drives, not on the platoon: read it once
     key = repr([getattr(setup, f, None) for f in (
-        "sumocfg", "route_id", "route_edges", "lane", "from_edge", "to_edge", "via_edges",
-        "lane_overrides", "vclass")])
+        "sumocfg", "net_file", "route_files", "route_id", "route_edges", "lane", "from_edge",
+        "to_edge", "via_edges", "lane_overrides", "vclass")])
     road = roads.get(key) if roads is not None else None
     if road is None:
         try:
@@ -228,7 +228,7 @@ def check_road(exp: Experiment, file: str, roads: dict | None = None) -> None:
             raise InputError(
                 f"lane {lane} of edge {edge!r} has length = {length!r} m; a lane length must "
                 "be a finite number > 0 (rebuild the network with netconvert)",
-                file=str(road.net_file or setup.sumocfg), field=f"edge {edge!r}")
+                file=str(road.net_file or setup.source), field=f"edge {edge!r}")
     lead = float(setup.initial_positions_m[0])
     if lead >= road.length_m:
         given = exp.sumo.depart_pos_m is not None
@@ -244,7 +244,7 @@ def _readdress(exc: InputError, exp: Experiment, file: str) -> InputError:
     """Name the user's file and ``[sumo]`` field when the user set the offending value."""
     key = _ROAD_FIELDS.get(exc.field or "")
     value = getattr(exp.sumo, key) if key else None
-    if key is None or (value is None and exp.sumo.sumocfg is None):
+    if key is None or (value is None and exp.sumo.sumocfg is None and exp.sumo.net is None):
         return exc
     shown = f"{value!r}: " if value is not None else ""
     return InputError(f"{shown}{exc.reason}", file=file, field=f"sumo.{key}")
@@ -283,7 +283,8 @@ def blame_user(exc: InputError, exp: Experiment, file: str) -> InputError:
     elif "SUMO refused to start" in first and exp.sumo.extra_args:
         field = "sumo.extra_args"
     else:
-        field = "sumo.sumocfg" if exp.sumo.sumocfg else "sumo.scenario"
+        field = ("sumo.sumocfg" if exp.sumo.sumocfg else "sumo.net" if exp.sumo.net
+                 else "sumo.scenario")
     where = f"SUMO file {exc.file}" + (f", plant field {exc.field}" if exc.field else "")
     message = f"{first} ({where})" + (f"\n{rest}" if rest else "")
     return InputError(message, file=file, field=field)

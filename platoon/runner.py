@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,7 @@ from platoon.errors import InputError
 from platoon.ideal import IdealPlant
 from platoon.leader import LeaderProfile, leader_profile
 from platoon.plant import Event, Plant
+from platoon.signals import ideal_note, start_signals
 
 if TYPE_CHECKING:
     from platoon.analysis.metrics import Metrics
@@ -136,6 +138,8 @@ def simulate(
     """
     out_dir = Path(out_dir)
     leader = leader_profile(exp)
+    if (note := ideal_note(exp)) is not None:
+        print(f"platoon: note: {file}: {note}", file=sys.stderr)
     protocol = build_protocol(exp, leader, file)
     plant = make_plant(exp, file, out_dir)  # validates the SUMO setup before anything is written
     created = not out_dir.exists()
@@ -161,6 +165,7 @@ def simulate(
     every = exp.output.log_every
     started = time.perf_counter()
     logger = None
+    signals = None
     status = "ok"
     diverged = None
     try:
@@ -172,6 +177,9 @@ def simulate(
                     shutil.rmtree(out_dir, ignore_errors=True)
                 raise
             rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
+            signals = start_signals(exp, plant, leader, snap)  # None: no signals on the route
+            if signals is not None:
+                lead_cmd = signals.leader_command(lead_cmd)
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
                                          extra=tuple(snap.extra), headway_s=headway)
             raw = np.zeros(n)
@@ -233,7 +241,11 @@ def simulate(
                 if link is not None:
                     link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
+                if signals is not None:
+                    signals.begin_step(snap)
                 new = plant.advance(policy)
+                if signals is not None and new is not None:
+                    signals.after_step(new)
                 last_u = sent
                 if k % every == 0:
                     logger.log(t, snap.position_m, snap.speed_mps,
@@ -263,6 +275,7 @@ def simulate(
     wall = time.perf_counter() - started
     if not record:
         return RunResult(out_dir, status, None)
+    from platoon.analysis.signals import signal_section
     metrics = _metrics(out_dir, exp).with_run(
         status=status,
         wall_time_s=wall,
@@ -270,6 +283,8 @@ def simulate(
         sumo_version=list(getattr(plant, "version", None) or []) or None,
         diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
         comms=link.stats() if link is not None else None,
+        signals=(signal_section(signals, out_dir / rd.TRAJECTORIES) if signals is not None
+                 else {"note": note} if note is not None else None),
     )
     from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
 

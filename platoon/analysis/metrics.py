@@ -197,6 +197,9 @@ class Metrics(Mapping):
     diverged: dict[str, Any] | None = None
     comms: dict[str, Any] | None = None
     outcome: dict[str, Any] | None = None
+    #: traffic signals on a SUMO route (:mod:`platoon.analysis.signals`), or the ideal
+    #: plant's note that it has none
+    signals: dict[str, Any] | None = None
     schema: int = SCHEMA_VERSION
 
     # ------------------------------------------------------------ conversions

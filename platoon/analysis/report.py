@@ -39,6 +39,8 @@ from platoon.analysis.frequency import (
 )
 from platoon.analysis.load import Run, load_run, read_steps
 from platoon.analysis.metrics import Metrics, load_metrics, per_vehicle_table, summary_row
+from platoon.analysis.signals import mark_signals
+from platoon.analysis.signals import report_section as signals_section
 from platoon.errors import InputError
 
 if TYPE_CHECKING:
@@ -278,6 +280,7 @@ def _plot_errors(view: _View, ax: Axes) -> None:
     for k, (_, _, t0, t1) in enumerate(cut_in_windows(view.run.events, end)):
         ax.axvspan(t0, t1, color="tab:red", alpha=0.12, lw=0,
                    label="stranger in a gap (cut-in)" if k == 0 else None)
+    mark_signals(ax, view.metrics)
     cmap = _viridis()
     cols = [c for c in wide.columns if c >= 1]
     for k, v in enumerate(cols):
@@ -329,6 +332,7 @@ def _plot_heatmap(view: _View, ax: Axes, vmax: float | None = None) -> None:
 
 def _plot_speeds(view: _View, ax: Axes) -> None:
     wide = view.speeds
+    mark_signals(ax, view.metrics, legend=False)
     cmap = _viridis()
     for k, v in enumerate(wide.columns):
         ax.plot(
@@ -514,6 +518,7 @@ def _write_run_report(run: Run, view: _View, drawn: list[Any] | None = None) -> 
         _img(peaks_uri, "peak error vs vehicle index"),
         _img(heat_uri, "spacing error heat map"),
         *_events_section(run),
+        *signals_section(metrics, _table),
         *_comms_section(metrics),
         "<h2>Speeds</h2>",
         _img(speed_uri, "speed profiles"),

@@ -18,15 +18,17 @@ from platoon.sumo.network import Road
 from platoon.sumo.setup import DEFAULT_EMERGENCY_DECEL_MPS2, SumoSetup
 
 
-def sumo_load_messages(sumocfg: Path, timeout_s: float = 30.0) -> str:
-    """What the ``sumo`` binary of the eclipse-sumo wheel prints when loading ``sumocfg``."""
+def sumo_load_messages(sumocfg: Path, timeout_s: float = 30.0, net: bool = False) -> str:
+    """What the ``sumo`` binary of the eclipse-sumo wheel prints when loading ``sumocfg``
+    (a plain network file when ``net``)."""
     import subprocess
 
     from platoon.scenarios import _sumo_tool
 
     exe, env = _sumo_tool("sumo")
     try:
-        out = subprocess.run([str(exe), "-c", str(sumocfg), "--end", "0", "--no-step-log"],
+        out = subprocess.run([str(exe), "-n" if net else "-c", str(sumocfg), "--end", "0",
+                              "--no-step-log"],
                              capture_output=True, text=True, env=env, timeout=timeout_s)
     except (OSError, subprocess.TimeoutExpired):
         return ""
@@ -175,15 +177,24 @@ def write_additional(setup: SumoSetup, road: Road, ids: Sequence[str], begin_s: 
     return Members(path, base, starts, notes)
 
 
-def sumo_command(setup: SumoSetup, road: Road, additional: Path, workdir: Path) -> list[str]:
+def sumo_command(setup: SumoSetup, road: Road, additional: Path, workdir: Path,
+                 background: Sequence[Path] = ()) -> list[str]:
     """The ``libsumo.start`` command line of a run (SUMO's messages go to
     ``workdir/sumo-errors.log``; without background traffic an empty route file in
-    ``workdir`` replaces the configuration's)."""
+    ``workdir`` replaces the configuration's). A plain network starts with ``-n``, its
+    route files and the ``background`` trips (``--route-files``)."""
     s = setup
     workdir = Path(workdir)
     adds = [str(p) for p in road.additional_files] + [str(additional)]
-    cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds)]
-    if not s.background_traffic:  # the platoon alone: none of the configuration's routes
+    if s.net_file is not None:  # a plain network (platoon.sumo.plain)
+        cmd = ["sumo", "-n", str(s.net_file), "--additional-files", ",".join(adds)]
+        routes = [str(p) for p in road.route_files] + [str(p) for p in background]
+        if s.background_traffic and routes:
+            cmd += ["--route-files", ",".join(routes)]
+    else:
+        cmd = ["sumo", "-c", str(s.sumocfg), "--additional-files", ",".join(adds)]
+    if not s.background_traffic and s.net_file is None:
+        # the platoon alone: none of the configuration's routes
         empty = workdir / "no-traffic.rou.xml"
         empty.write_text("<routes/>\n")
         cmd += ["--route-files", str(empty)]

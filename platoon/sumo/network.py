@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from platoon.errors import InputError, MalformedFile
+from platoon.signals import StopLine
 
 if TYPE_CHECKING:
     from sumolib.net import Net
@@ -94,6 +95,9 @@ class Road:
     exit_lanes: list[int] = field(default_factory=list)
     #: (edge index, from lane, to lane) of every lane change the platoon makes as a unit
     lane_changes: list[tuple[int, int, int]] = field(default_factory=list)
+    #: the signals of ``signals`` with the link the route uses (:class:`platoon.signals.
+    #: StopLine`: stop line, traffic light, link index, the edges it joins)
+    stop_lines: list = field(default_factory=list)
 
 
 def resolve_config(sumocfg: Path, workdir: Path, timeout_s: float = 60.0) -> dict[str, str]:
@@ -392,6 +396,7 @@ def build_road(net: Net, edges: Sequence[str], lanes: Sequence[int],
     offsets = [0.0]
     path = [(0.0, lane_len[0], first.getID())]
     signals: list[tuple[float, str]] = []
+    stop_lines: list[StopLine] = []
     changes: list[tuple[int, int, int]] = []
 
     def changed(k: int) -> None:
@@ -417,6 +422,8 @@ def build_road(net: Net, edges: Sequence[str], lanes: Sequence[int],
             via = nexts[0].getViaLaneID() if nexts else ""
         if conn.getTLSID():
             signals.append((end, conn.getTLSID()))
+            stop_lines.append(StopLine(end, conn.getTLSID(), conn.getTLLinkIndex(),
+                                       edges[k], edges[k + 1]))
         offsets.append(end + seg)
         to = conn.getToLane()
         lane_len.append(to.getLength())
@@ -426,7 +433,7 @@ def build_road(net: Net, edges: Sequence[str], lanes: Sequence[int],
     return Road(edges=edges, lanes=list(lanes), lane_lengths=lane_len,
                 offsets=np.array(offsets), length_m=offsets[-1] + lane_len[-1],
                 path_lanes=path, signals=signals, exit_lanes=exits, lane_changes=changes,
-                **extra)
+                stop_lines=stop_lines, **extra)
 
 
 def read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
@@ -434,20 +441,27 @@ def read_road(setup: SumoSetup, workdir: Path | None = None) -> Road:
 
     ``workdir`` holds the resolved configuration (a temporary directory when not given).
     """
-    where = str(setup.scenario_file or setup.sumocfg)
-    own = workdir is None
-    work = Path(tempfile.mkdtemp(prefix="platoon-road-")) if own else Path(workdir)
-    try:
-        options = resolve_config(setup.sumocfg, work)
-    finally:
-        if own:
-            shutil.rmtree(work, ignore_errors=True)
+    where = str(setup.scenario_file or setup.source)
+    if setup.net_file is not None:  # a plain network: no configuration to resolve
+        from platoon.sumo.plain import check_routes, plain_options
+
+        options = plain_options(setup)
+    else:
+        own = workdir is None
+        work = Path(tempfile.mkdtemp(prefix="platoon-road-")) if own else Path(workdir)
+        try:
+            options = resolve_config(setup.sumocfg, work)
+        finally:
+            if own:
+                shutil.rmtree(work, ignore_errors=True)
     nets = _file_list(options, "net-file")
     if len(nets) != 1:
         raise InputError(f"needs exactly one net-file, found {len(nets)}",
                          file=str(setup.sumocfg), field="net-file")
     net = read_net(nets[0])
     routes = _file_list(options, "route-files")
+    if setup.net_file is not None and setup.background_traffic:
+        check_routes(net, routes, str(nets[0]))
     vclass = setup.vclass
     if setup.route_id is not None:
         edges, source = find_route(net, routes, setup.route_id, vclass, where)

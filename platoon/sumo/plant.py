@@ -247,7 +247,7 @@ class SumoPlant(Plant):
 
     def _launch(self, cmd: list[str]) -> None:
         global _version, _active
-        self.version = start_libsumo(cmd, self._tmp, self._console, self.setup.sumocfg)
+        self.version = start_libsumo(cmd, self._tmp, self._console, self.setup.source)
         _version = self.version
         _active = self
         self._started = True
@@ -273,8 +273,9 @@ class SumoPlant(Plant):
             raise SimulationError("another SumoPlant is running in this process (libsumo holds "
                                   "one simulation per process); close it first")
         s = self.setup
-        if not s.sumocfg.is_file():
-            raise InputError(f"no such SUMO configuration: {s.sumocfg}", field="sumocfg",
+        if not s.source.is_file():
+            what = "SUMO configuration" if s.net_file is None else "SUMO network"
+            raise InputError(f"no such {what}: {s.source}", field="sumocfg",
                              file=str(s.scenario_file) if s.scenario_file else None)
         self._tmp = Path(tempfile.mkdtemp(prefix="platoon-sumo-"))
         # SUMO's own output never reaches the terminal: the run's sumo.log, else a
@@ -291,7 +292,7 @@ class SumoPlant(Plant):
                 # Let SUMO speak (its text names file, line and column in its own terms),
                 # but in a child process: some malformed networks crash SUMO outright
                 # (a segmentation fault), which in-process would kill the interpreter.
-                said = sumo_load_messages(s.sumocfg)
+                said = sumo_load_messages(s.source, net=s.net_file is not None)
                 if said:
                     raise InputError(f"{exc}\nSUMO said:\n{said}") from None
                 raise
@@ -312,13 +313,18 @@ class SumoPlant(Plant):
                 raise InputError(
                     f"leader position {s.initial_positions_m[0]} m is beyond the end of the "
                     f"route ({road.length_m:.2f} m)", field="depart_pos_m",
-                    file=str(s.scenario_file or s.sumocfg))
+                    file=str(s.scenario_file or s.source))
             members = write_additional(s, road, self.ids, self._begin_s, self._tmp)
             self._base[:] = members.base_m
             self._start_edge = list(members.starts)
             for vid, detail in members.notes:
                 self._event("insertion", vid, detail=detail)
-            self._launch(sumo_command(s, road, members.path, self._tmp))
+            background = ()
+            if s.random_trips_veh_per_h > 0:  # a plain network's demand (platoon.sumo.plain)
+                from platoon.sumo.plain import random_trips
+
+                background = (random_trips(s, self._tmp),)
+            self._launch(sumo_command(s, road, members.path, self._tmp, background))
             return self._insert(road)
         except BaseException:
             self.close()
@@ -344,7 +350,7 @@ class SumoPlant(Plant):
                         "their start position is occupied or off the lane (check the initial "
                         "positions against the route, lane and other traffic)"
                         + self._messages_suffix(), field="initial_positions_m",
-                        file=str(s.scenario_file or s.sumocfg))
+                        file=str(s.scenario_file or s.source))
                 sim.step()
                 for i, vid in enumerate(self.ids):
                     if present[i] or veh.getSpeed(vid) == SUMO_INVALID:
@@ -367,7 +373,7 @@ class SumoPlant(Plant):
                 raise InputError(
                     f"{s.initial_speeds_mps.tolist()!r}: SUMO refused to insert the platoon: "
                     f"{exc} (start at most at the lane's speed limit)",
-                    field="initial_speeds_mps", file=str(s.scenario_file or s.sumocfg)) from None
+                    field="initial_speeds_mps", file=str(s.scenario_file or s.source)) from None
             raise SimulationError(f"SUMO failed while inserting the platoon: {exc}"
                                   + self._messages_suffix()) from None
         self._t0 = float(sim.getTime())
@@ -815,6 +821,15 @@ class SumoPlant(Plant):
                             f"{snap.speed_mps[i]:.4f} m/s (speed mode {s.speed_mode})")
         self._override = over
         self._override_any = bool(over.any())
+
+    def signals(self):
+        """The route's traffic signals in this simulation (:class:`platoon.sumo.signals.
+        LiveSignals`), or None when the route has none; after :meth:`start`."""
+        if not self.road.stop_lines:
+            return None
+        from platoon.sumo.signals import LiveSignals
+
+        return LiveSignals(self.road.stop_lines, self._t0)
 
     def start_places(self) -> list[tuple[str, int, float]]:
         """Where each member was inserted: (edge, lane index, position on the lane [m])."""

@@ -24,6 +24,7 @@ import numpy as np
 from platoon.config import NATIVE_PROTOCOLS, Experiment, initial_state, spacing_policy
 from platoon.errors import InputError
 from platoon.scenarios import load_scenario
+from platoon.sumo.plain import plain_fields, refuse_network_as_config
 
 if TYPE_CHECKING:
     from platoon.scenarios import Scenario
@@ -201,9 +202,16 @@ class SumoSetup:
     native_settings : tuple of (key, value)
         CC-model parameters set on every follower at insertion
         (``vehicle.setParameter(id, "carFollowModel.<key>", value)``).
+    net_file : Path, optional
+        A plain network instead of ``sumocfg`` (exactly one of the two; ``sumocfg`` is then
+        None): SUMO starts with ``-n``, ``route_files`` (``-r``, background traffic) and
+        ``additional_files`` (:mod:`platoon.sumo.plain`).
+    random_trips_veh_per_h, random_trips_end_s : float
+        Background trips of a plain network from SUMO's ``randomTrips.py`` (0: none), from
+        SUMO time 0 to ``random_trips_end_s``.
     """
 
-    sumocfg: Path
+    sumocfg: Path | None
     route_id: str | None
     route_edges: tuple[str, ...] | None
     lane: int | None
@@ -243,10 +251,21 @@ class SumoSetup:
     native: str | None = None
     native_vtype: tuple[tuple[str, str], ...] = ()
     native_settings: tuple[tuple[str, str], ...] = ()
+    net_file: Path | None = None
+    route_files: tuple[Path, ...] = ()
+    additional_files: tuple[Path, ...] = ()
+    random_trips_veh_per_h: float = 0.0
+    random_trips_end_s: float = 0.0
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "sumocfg", Path(self.sumocfg))
+        if (self.sumocfg is None) == (self.net_file is None):
+            raise InputError("give exactly one of sumocfg and net_file", field="sumocfg")
+        for name in ("sumocfg", "net_file"):
+            if getattr(self, name) is not None:
+                s(self, name, Path(getattr(self, name)))
+        s(self, "route_files", tuple(Path(p) for p in self.route_files))
+        s(self, "additional_files", tuple(Path(p) for p in self.additional_files))
         given = [self.route_id is not None, self.route_edges is not None,
                  self.from_edge is not None]
         if sum(given) != 1:
@@ -369,6 +388,11 @@ class SumoSetup:
         s(self, "native_settings", tuple((str(k), str(v)) for k, v in self.native_settings))
 
     @property
+    def source(self) -> Path:
+        """The file SUMO is started from: the configuration, or the plain network."""
+        return self.sumocfg if self.sumocfg is not None else self.net_file
+
+    @property
     def n(self) -> int:
         """Number of members."""
         return int(self.lengths_m.size)
@@ -443,12 +467,17 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
     if s.via_edges and s.from_edge is None:
         raise InputError("sumo.via_edges needs sumo.from_edge and sumo.to_edge", file=file,
                          field="sumo.via_edges")
-    if s.sumocfg is not None:
-        sumocfg = Path(s.sumocfg)
-        if not sumocfg.is_absolute():
-            sumocfg = base / sumocfg
+    plain = plain_fields(exp, file, base)  # [sumo] net: a plain network (issue 26)
+    if s.sumocfg is not None or plain:
+        sumocfg = None
+        if s.sumocfg is not None:
+            sumocfg = Path(s.sumocfg)
+            if not sumocfg.is_absolute():
+                sumocfg = base / sumocfg
+            refuse_network_as_config(sumocfg, s.sumocfg, file)
         if not ways:
-            raise InputError("a user network (sumo.sumocfg) needs sumo.route, sumo.edges or "
+            which = "sumo.sumocfg" if s.sumocfg is not None else "sumo.net"
+            raise InputError(f"a user network ({which}) needs sumo.route, sumo.edges or "
                              "sumo.from_edge and sumo.to_edge", file=file, field="sumo.route")
         route, edges, from_edge = s.route, s.edges, s.from_edge
         lane = s.lane
@@ -528,6 +557,7 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             log_emissions=s.log_emissions,
             extra_args=tuple(s.extra_args),
             scenario_file=scenario_file,
+            **plain,
         )
     except InputError as exc:
         if exc.file is None:

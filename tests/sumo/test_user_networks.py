@@ -182,9 +182,11 @@ def test_where_no_lane_avoids_a_change_the_platoon_changes_lanes_as_a_unit(grid,
     """A right turn onto A1B1 lands on lane 0 only, the left turn off it leaves from lane 1
     only: no lane sequence drives A0A1 A1B1 B1B2 without a lane change (before: refused).
     The platoon changes lanes on A1B1, all members in the same step; x stays continuous."""
+    # the leader drives through the signals (with "obey" it waits at a red on this route):
+    # the lane change is the subject here; leaders at signals are tests/sumo/test_signals.py's
     d = exp_dict({"sumocfg": str(grid), "edges": ["A0A1", "A1B1", "B1B2"],
-                  "depart_pos_m": 100.0}, duration_s=45.0, leader={"speed_mps": 8.0},
-                 initial={"speed_mps": 8.0})
+                  "depart_pos_m": 100.0}, duration_s=45.0,
+                 leader={"speed_mps": 8.0, "signals": "ignore"}, initial={"speed_mps": 8.0})
     res = check_experiment(write(tmp_path / "lc.toml", d))
     assert res.route_lanes == [0, 0, 1] and res.exit_lanes == [0, 1, 1]
     assert any("lane 0 -> 1 (the platoon changes lanes here" in line for line in res.lines)

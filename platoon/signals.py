@@ -1,0 +1,697 @@
+r"""Traffic signals: a scripted leader that obeys them, what the platoon does at them, and the
+record of it.  Pure logic, no simulator: :mod:`platoon.sumo.signals` reads SUMO's signals
+and hands this module a state function.
+
+A signal on the platoon's route is a *stop line* (:class:`StopLine`): the route position of
+the end of the lane entering a signalised junction, the traffic light (``tls``) and the index
+of the link the platoon's route uses in its state string.  SUMO's link states: ``G``/``g``
+green (major / minor), ``y``/``Y`` yellow, ``r``/``R`` red, ``u`` red-yellow (still a stop),
+``s`` green after a stop, ``o``/``O`` off.  A state read at (control) time ``t`` is the one
+that governed the step that ended at ``t`` (SUMO switches a signal at the start of a step).
+
+The ``obey`` leader (:class:`ObeyingLeader`)
+--------------------------------------------
+The scripted profile's command ``u_p`` (its mean acceleration over the step) is capped by a
+comfortable stop at the stop point ``s* = s - STOP_MARGIN_M`` of a red, or of a yellow the
+leader cannot clear:
+
+* the cap is the braking curve of deceleration ``b`` (``platoon.stop_decel_mps2``) sampled as
+  the plant realises a held acceleration: the largest next speed ``v1`` from which a stop at
+  ``b`` still ends at ``s*``, ``v1^2 = 2 b (D - (v + v1) h / 2)`` with ``D = s* - x``, i.e.
+  ``v1 = (-b h + sqrt(b^2 h^2 + 8 b (D - v h / 2))) / 2``, and the command
+  ``u = max(min(u_p, (v1 - v) / h), -decel_max)`` (the platoon's own limit);
+* a yellow is *cleared* when the line is reached before it ends at the current speed
+  (``s - x <= v (t_switch - t)``); one that cannot be cleared is stopped for when the stop
+  needs at most ``decel_max`` (``v^2 <= 2 decel_max (s - x)``), else the leader drives on
+  (and a red crossing, if it comes to that, is recorded).  The decision is taken once per
+  yellow;
+* at green the cap lifts; the leader then returns to its profile's speed at most at its
+  ``accel_max`` (at most ``decel_max`` down), ``u = clip((v_p(t + h) - v) / h)``, and is on
+  its profile again from the step that reaches it.
+
+The decision reads only the leader's own state, its profile and the signal: the capped trace
+is the same for every controller behind it (the disturbance of a comparison), it is what is
+logged and what the followers see.
+
+The record (:class:`SignalObserver`)
+------------------------------------
+Every stop-line crossing of every member (its time interpolated within the step), the
+``red-crossing`` events (the state that governed the step of the crossing was red; with the
+seconds into red: crossing time minus the time the link turned red, walking back over the
+programme's consecutive red phases), and the ``signal-stop`` events: a member's speed falls
+below :data:`STOP_SPEED_MPS` (after having driven faster than :data:`MOVING_SPEED_MPS` since
+its last stop) while the link of its next stop line is not green, and it is the first of the
+queue (within :data:`QUEUE_HEAD_M` of the line) or queued behind a member stopped for the same
+line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from platoon.errors import InputError
+from platoon.plant import Event
+
+if TYPE_CHECKING:
+    from platoon.config import Experiment
+    from platoon.leader import LeaderProfile
+
+#: Link states that mean stop (red, and red-yellow before green).
+RED_STATES = frozenset("rRu")
+YELLOW_STATES = frozenset("yY")
+#: A member counts as stopped below this speed [m/s].
+STOP_SPEED_MPS = 0.1
+#: ... and counts a new stop only after having driven faster than this since its last one.
+MOVING_SPEED_MPS = 1.0
+#: The obeying leader stops with its front this far before the stop line [m].
+STOP_MARGIN_M = 1.0
+#: Default comfortable deceleration of a stop at a signal [m/s^2] (at most decel_max): the
+#: deceleration traffic engineers take for the yellow interval (ITE: 3.0-3.4 m/s^2).
+COMFORT_DECEL_MPS2 = 3.0
+#: The first member of a queue stops within this distance of the stop line [m].
+QUEUE_HEAD_M = 30.0
+#: Below this remaining distance to the stop point the leader is held at rest [m].
+_SNAP_M = 0.01
+_EPS_S = 1e-6
+
+LEADER_MODES = ("obey", "ignore")
+FOLLOWER_MODES = ("as-unit", "split")
+
+
+# --------------------------------------------------------------------------- settings
+
+
+def resolve_settings(exp: Experiment) -> Experiment:
+    """The signal settings written out: on SUMO ``leader.signals = "obey"``,
+    ``platoon.at_signal = "as-unit"`` and ``platoon.stop_decel_mps2 = min(3, decel_max)``
+    unless given; the ideal plant keeps what the file says (it has no signals)."""
+    if exp.plant != "sumo":
+        return exp
+    lead, pl = exp.leader, exp.platoon
+    decel = float(np.min(np.asarray(pl.decel_max_mps2, float)))
+    leader = dataclasses.replace(lead, signals=lead.signals or "obey")
+    platoon = dataclasses.replace(
+        pl, at_signal=pl.at_signal or "as-unit",
+        stop_decel_mps2=pl.stop_decel_mps2 if pl.stop_decel_mps2 is not None
+        else min(COMFORT_DECEL_MPS2, decel))
+    return dataclasses.replace(exp, leader=leader, platoon=platoon)
+
+
+def validate_settings(exp: Experiment, file: str) -> None:
+    """Refuse signal settings that cannot be honoured (one message, exit 2)."""
+    lead, pl = exp.leader, exp.platoon
+    if lead.signals == "ignore" and lead.profile == "traffic":
+        raise InputError("'ignore' applies to a scripted leader; SUMO drives a 'traffic' "
+                         "leader, and SUMO's car following stops at red (use 'obey', or a "
+                         "scripted profile)", file=file, field="leader.signals")
+    if pl.at_signal == "split":
+        raise InputError("'split' is not yet available: it needs the membership timeline of "
+                         "the manoeuvres (issue 23); use 'as-unit' (every red crossing is "
+                         "recorded)", file=file, field="platoon.at_signal")
+    if pl.stop_decel_mps2 is not None:
+        decel = float(np.min(np.asarray(pl.decel_max_mps2, float)))
+        if not 0 < pl.stop_decel_mps2 <= decel:
+            raise InputError(f"{pl.stop_decel_mps2!r} is not allowed; a comfortable stop "
+                             f"decelerates at more than 0 and at most the platoon's "
+                             f"decel_max_mps2 ({decel:g} m/s^2)", file=file,
+                             field="platoon.stop_decel_mps2")
+
+
+def ideal_note(exp: Experiment) -> str | None:
+    """The one line that says the ideal plant has no signals, when a signal option is set."""
+    if exp.plant == "sumo":
+        return None
+    given = [f"{k} = {v!r}" for k, v in (("leader.signals", exp.leader.signals),
+                                        ("platoon.at_signal", exp.platoon.at_signal),
+                                        ("platoon.stop_decel_mps2",
+                                         exp.platoon.stop_decel_mps2)) if v is not None]
+    if not given:
+        return None
+    return (f"the ideal plant has no traffic signals: {', '.join(given)} "
+            "take effect on plant = 'sumo' only")
+
+
+# --------------------------------------------------------------------------- the road
+
+
+@dataclass(frozen=True)
+class StopLine:
+    """A signal on the route: where its stop line is and which link the route uses."""
+
+    #: route position of the stop line (the end of the lane entering the junction) [m]
+    position_m: float
+    tls: str
+    #: index of the route's link in the traffic light's state string
+    link: int
+    from_edge: str = ""
+    to_edge: str = ""
+
+
+def _link_word(c: str) -> str:
+    if c in RED_STATES:
+        return "red" if c != "u" else "red-yellow"
+    if c in YELLOW_STATES:
+        return "yellow"
+    return {"G": "green", "g": "green (minor)", "s": "green after stop",
+            "o": "off", "O": "off"}.get(c, repr(c))
+
+
+def is_green(c: str) -> bool:
+    """Whether the link state lets a vehicle drive on (not red, red-yellow or yellow)."""
+    return c not in RED_STATES and c not in YELLOW_STATES
+
+
+# --------------------------------------------------------------------------- programmes
+
+
+@dataclass(frozen=True)
+class Programme:
+    """A traffic light's programme anchored in control time (0 = control start).
+
+    ``phase`` is the phase showing at control start, switched in at ``start_s`` (<= 0): a
+    phase switched in at ``s`` with duration ``d`` shows at the read times ``(s, s + d]``.
+    Exact for static programmes (``kind = "static"``); for actuated ones it is the programme
+    run at its phases' nominal durations.
+    """
+
+    tls: str
+    kind: str
+    durations: tuple[float, ...]
+    states: tuple[str, ...]
+    phase: int
+    start_s: float
+
+    @property
+    def cycle_s(self) -> float:
+        return float(sum(self.durations))
+
+    @property
+    def exact(self) -> bool:
+        return self.kind == "static"
+
+    def phase_at(self, t: float) -> tuple[int, float]:
+        """The phase showing at read time ``t`` and the time it switched in."""
+        d, n = self.durations, len(self.durations)
+        p, s = self.phase, self.start_s
+        end = s + d[p]
+        if t <= end + _EPS_S or self.cycle_s <= 0:
+            return p, s
+        cycles = max(math.ceil((t - end) / self.cycle_s) - 1, 0)
+        s, p = end + cycles * self.cycle_s, (p + 1) % n
+        while t > s + d[p] + _EPS_S:
+            s += d[p]
+            p = (p + 1) % n
+        return p, s
+
+    def state_at(self, link: int, t: float) -> tuple[str, float]:
+        """The link's state read at ``t`` and the time of the next switch."""
+        p, s = self.phase_at(t)
+        return self.states[p][link], s + self.durations[p]
+
+    def red_since(self, link: int, t: float) -> float | None:
+        """When the link turned red, if it is red (or red-yellow) at read time ``t``."""
+        p, s = self.phase_at(t)
+        if self.states[p][link] not in RED_STATES:
+            return None
+        n = len(self.durations)
+        for _ in range(n - 1):
+            q = (p - 1) % n
+            if self.states[q][link] not in RED_STATES:
+                break
+            p, s = q, s - self.durations[q]
+        return s
+
+    def red_intervals(self, link: int, t0: float, t1: float) -> list[tuple[float, float]]:
+        """The intervals ``[a, b]`` of switch times within ``[t0, t1]`` during which the link
+        is red (it governs the steps from ``a`` to ``b``)."""
+        out: list[tuple[float, float]] = []
+        p, s = self.phase_at(t0 + _EPS_S)
+        n = len(self.durations)
+        while s < t1 and len(out) < 100_000:
+            e = s + self.durations[p]
+            if self.states[p][link] in RED_STATES and e > t0:
+                a, b = max(s, t0), min(e, t1)
+                if out and abs(out[-1][1] - a) < _EPS_S:
+                    out[-1] = (out[-1][0], b)
+                else:
+                    out.append((a, b))
+            s, p = e, (p + 1) % n
+            if self.cycle_s <= 0:
+                break
+        return out
+
+    def split(self, link: int) -> dict[str, float]:
+        """Seconds of green, yellow and red of the link per cycle."""
+        out = {"green_s": 0.0, "yellow_s": 0.0, "red_s": 0.0}
+        for d, st in zip(self.durations, self.states, strict=True):
+            c = st[link]
+            key = "red_s" if c in RED_STATES else "yellow_s" if c in YELLOW_STATES else "green_s"
+            out[key] += d
+        return out
+
+
+#: ``state(j, t) -> (link state, time of the next switch)`` of stop line ``j`` read at ``t``.
+StateFn = Callable[[int, float], tuple[str, float]]
+
+
+# --------------------------------------------------------------------------- the leader
+
+
+class ObeyingLeader:
+    """The scripted leader at signals (module docstring): its profile's command, capped by a
+    comfortable stop at a red or at a yellow it cannot clear, resumed at green.
+
+    Parameters
+    ----------
+    lines : sequence of StopLine
+        The route's stop lines, in route order.
+    state : StateFn
+        The signal state of stop line ``j`` read at ``t`` (SUMO's, or a :class:`Programme`'s).
+    profile : LeaderProfile
+        The scripted profile (its speed is what the leader returns to after a stop).
+    step_s, stop_decel_mps2, decel_max_mps2, accel_max_mps2 : float
+        The step, the comfortable stop's deceleration ``b`` and the leader's limits.
+    """
+
+    def __init__(self, lines: Sequence[StopLine], state: StateFn, profile: LeaderProfile,
+                 step_s: float, stop_decel_mps2: float, decel_max_mps2: float,
+                 accel_max_mps2: float) -> None:
+        self.pos = [float(s.position_m) for s in lines]
+        self.state = state
+        self.profile = profile
+        self.h = float(step_s)
+        self.b = float(stop_decel_mps2)
+        self.decel = float(decel_max_mps2)
+        self.accel = float(accel_max_mps2)
+        self.next = 0  # the next stop line ahead of the leader
+        self.off = False  # off its profile (after a cap): tracking the profile's speed back
+        self._yellow: tuple[int, float] | None = None
+        self._yellow_stop = False
+        #: first time the cap bound, per stop line (the start of the leader's stop for it)
+        self.first_cap_s: dict[int, float] = {}
+        #: steps on which the cap bound
+        self.capped_steps = 0
+
+    def command(self, t: float, x: float, v: float, base: float) -> float:
+        """The leader's command for the step from ``t`` (state ``x``, ``v``; the profile's
+        command ``base``)."""
+        pos = self.pos
+        while self.next < len(pos) and x >= pos[self.next]:
+            self.next += 1
+        back = False
+        if self.off:
+            want = (self.profile.speed(t + self.h) - v) / self.h
+            base = min(max(want, -self.decel), self.accel)
+            back = base == want
+        if self.next < len(pos):
+            cap = self._cap(t, x, v, pos[self.next])
+            if cap < base:
+                self.off = True
+                self.capped_steps += 1
+                self.first_cap_s.setdefault(self.next, t)
+                return cap
+        if back:
+            self.off = False
+        return base
+
+    def _cap(self, t: float, x: float, v: float, line: float) -> float:
+        """The braking curve's command for the stop line at ``line``, or +inf where no stop
+        is due (far away, green, or a yellow that is cleared)."""
+        h, b = self.h, self.b
+        ahead = line - x
+        v1 = v + self.accel * h
+        if ahead > STOP_MARGIN_M + v1 * h + v1 * v1 / (2 * b) + 0.5:
+            return math.inf  # not even a full step at accel_max could make the stop binding
+        c, t_switch = self.state(self.next, t)
+        if c in YELLOW_STATES:
+            key = (self.next, t_switch)
+            if self._yellow != key:  # decide once per yellow
+                self._yellow = key
+                clears = ahead <= v * max(t_switch - t, 0.0)
+                self._yellow_stop = not clears and v * v <= 2 * self.decel * ahead
+            if not self._yellow_stop:
+                return math.inf
+        elif c not in RED_STATES:
+            return math.inf
+        rest = line - STOP_MARGIN_M - x - v * h / 2
+        if rest <= _SNAP_M:
+            nxt = 0.0
+        else:
+            nxt = (-b * h + math.sqrt(b * b * h * h + 8 * b * rest)) / 2
+        return max((nxt - v) / h, -self.decel)
+
+
+# --------------------------------------------------------------------------- the record
+
+
+@dataclass
+class Crossing:
+    """A member crossing a stop line: when, in which state, and how late into red."""
+
+    time_s: float
+    vehicle: int
+    line: int
+    state: str
+    speed_mps: float
+    seconds_into_red: float | None = None
+
+
+@dataclass
+class Stop:
+    """A member stopped for a signal (a ``signal-stop`` event)."""
+
+    time_s: float
+    vehicle: int
+    line: int
+    state: str
+    distance_m: float
+    red_since_s: float | None = None
+
+
+@dataclass
+class SignalObserver:
+    """Stop-line crossings, red crossings and signal stops of every member (module
+    docstring); events go to ``events`` (the plant's list) as they happen.
+
+    Parameters
+    ----------
+    lines : sequence of StopLine
+    ids : member ids
+    state : StateFn
+    red_since : callable ``(j, t) -> float or None``
+        When the link of stop line ``j`` turned red, read at ``t`` (None if not red).
+    events : list of Event
+    x0, v0 : initial positions and speeds
+    """
+
+    lines: Sequence[StopLine]
+    ids: Sequence[str]
+    state: StateFn
+    red_since: Callable[[int, float], float | None]
+    events: list
+    x0: np.ndarray
+    v0: np.ndarray
+    crossings: list[Crossing] = field(default_factory=list)
+    stops: list[Stop] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        n = len(self.ids)
+        self.pos = np.array([s.position_m for s in self.lines] + [np.inf])
+        x0 = np.asarray(self.x0, float)
+        self.next = np.searchsorted(self.pos[:-1], x0, side="right").astype(int)
+        self.next_pos = self.pos[self.next]
+        self.armed = np.asarray(self.v0, float) > MOVING_SPEED_MPS
+        self.unarmed = not bool(self.armed.all())
+        self.held = np.full(n, -1)  # the stop line a member is stopped for (-1: none)
+        self.any_held = False
+        self.start_x = x0.copy()
+
+    def after_step(self, t0: float, x_prev: np.ndarray, t: float, x: np.ndarray,
+                   v: np.ndarray) -> None:
+        """Record what happened in the step from ``t0`` to ``t`` (the new state ``x``, ``v``)."""
+        if np.count_nonzero(x >= self.next_pos):
+            self._crossed(t0, x_prev, t, x, v)
+        if self.unarmed:
+            self.armed |= v > MOVING_SPEED_MPS
+            self.unarmed = not bool(self.armed.all())
+        if self.any_held:
+            go = (v > STOP_SPEED_MPS) & (self.held >= 0)
+            if np.count_nonzero(go):
+                self.held[go] = -1
+                self.any_held = bool(np.count_nonzero(self.held >= 0))
+        if np.count_nonzero(self.armed & (v < STOP_SPEED_MPS)):
+            self._stopped(t, x, v)
+
+    def _crossed(self, t0: float, x_prev: np.ndarray, t: float, x: np.ndarray,
+                 v: np.ndarray) -> None:
+        for i in np.flatnonzero(x >= self.next_pos):
+            while x[i] >= self.pos[self.next[i]]:
+                j = int(self.next[i])
+                line = self.lines[j]
+                dx = float(x[i] - x_prev[i])
+                frac = (line.position_m - float(x_prev[i])) / dx if dx > 0 else 1.0
+                tc = t0 + min(max(frac, 0.0), 1.0) * (t - t0)
+                c, _ = self.state(j, t)
+                late = None
+                if c in RED_STATES:
+                    since = self.red_since(j, t)
+                    late = None if since is None else tc - since
+                    self.events.append(Event(
+                        t, "red-crossing", self.ids[i], line.tls,
+                        (f"{late:.2f} s into red" if late is not None else "red")
+                        + f"; signal {line.tls} link {line.link} ({line.from_edge} -> "
+                        f"{line.to_edge}), stop line at x = {line.position_m:.2f} m, crossed "
+                        f"at {float(v[i]):.2f} m/s, t = {tc:.2f} s"))
+                self.crossings.append(Crossing(tc, int(i), j, c, float(v[i]), late))
+                self.next[i] += 1
+            self.next_pos[i] = self.pos[self.next[i]]
+
+    def _stopped(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
+        for i in np.flatnonzero(self.armed & (v < STOP_SPEED_MPS)):
+            self.armed[i] = False
+            self.unarmed = True
+            j = int(self.next[i])
+            if j >= len(self.lines):
+                continue
+            c, _ = self.state(j, t)
+            ahead = float(self.pos[j] - x[i])
+            queued = ahead <= QUEUE_HEAD_M or (i > 0 and self.held[i - 1] == j)
+            if is_green(c) or not queued:
+                continue
+            self.held[i] = j
+            self.any_held = True
+            line = self.lines[j]
+            since = self.red_since(j, t)
+            self.stops.append(Stop(t, int(i), j, c, ahead, since))
+            self.events.append(Event(
+                t, "signal-stop", self.ids[i], line.tls,
+                f"stopped {ahead:.2f} m before the stop line of signal {line.tls} "
+                f"({_link_word(c)}) at x = {float(x[i]):.2f} m"))
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def predict_leader(lines: Sequence[StopLine], programmes: dict[str, Programme],
+                   profile: LeaderProfile, exp: Experiment, x0: float,
+                   lag_s: float = 0.0) -> dict[str, Any]:
+    """What the ``obey`` leader will do at each signal, from the programmes and its profile:
+    the same :class:`ObeyingLeader` driven over the horizon on a sampled double integrator
+    (the leader's own lag included), as SUMO realises it.
+
+    Returns
+    -------
+    dict
+        ``stops``: per stop line index, ``(stop time, wait [s])`` for each stop (empty when it
+        drives through), ``crossings``: per stop line, the crossing time (None if not
+        reached), ``red_crossings``: how many stop lines it would cross at red.
+    """
+    from platoon.plant import DiscreteLag
+
+    h = exp.step_s
+
+    def state(j: int, t: float) -> tuple[str, float]:
+        return programmes[lines[j].tls].state_at(lines[j].link, t)
+
+    lead = ObeyingLeader(lines, state, profile, h, exp.platoon.stop_decel_mps2 or
+                         COMFORT_DECEL_MPS2, float(exp.platoon.decel_max_mps2[0]),
+                         float(exp.platoon.accel_max_mps2[0]))
+    lag = DiscreteLag(np.array([lag_s]), h)
+    x, v = float(x0), float(profile.speed(0.0))
+    stops: dict[int, list[tuple[float, float]]] = {j: [] for j in range(len(lines))}
+    crossings: dict[int, float | None] = {j: None for j in range(len(lines))}
+    red = 0
+    halted = None
+    nxt = 0
+    lo, hi = -float(exp.platoon.decel_max_mps2[0]), float(exp.platoon.accel_max_mps2[0])
+    for k in range(exp.steps):
+        t = k * h
+        base = (profile.speed(t + h) - profile.speed(t)) / h
+        u = min(max(lead.command(t, x, v, base), lo), hi)
+        a = float(lag(np.array([u]))[0])
+        v1 = max(v + a * h, 0.0)
+        x1 = x + (v + v1) / 2 * h
+        t1 = t + h
+        while nxt < len(lines) and x1 >= lines[nxt].position_m:
+            crossings[nxt] = t1
+            if state(nxt, t1)[0] in RED_STATES:
+                red += 1
+            nxt += 1
+        if v1 < STOP_SPEED_MPS and halted is None and v >= STOP_SPEED_MPS \
+                and nxt < len(lines):
+            halted = (nxt, t1)
+        if halted is not None and v1 > STOP_SPEED_MPS:
+            stops[halted[0]].append((halted[1], t1 - halted[1]))
+            halted = None
+        x, v = x1, v1
+    if halted is not None:
+        stops[halted[0]].append((halted[1], exp.steps * h - halted[1]))
+    return {"stops": stops, "crossings": crossings, "red_crossings": red}
+
+
+def describe(lines: Sequence[StopLine], programmes: dict[str, Programme], exp: Experiment,
+             profile: LeaderProfile, x0: float) -> list[str]:
+    """``platoon check``'s lines on the signals of the route: each with its programme, its
+    cycle and the route's link's split, and what a scripted leader will do there."""
+    out = ["  traffic lights: " + ", ".join(f"{s.tls} at {s.position_m:.1f} m" for s in lines),
+           "  each signal (its stop line; cycle, and green/yellow/red of the route's link per "
+           "cycle):"]
+    scripted = exp.leader.profile != "traffic"
+    pred = None
+    if scripted and exp.leader.signals == "obey" and all(
+            programmes[s.tls].exact for s in lines):
+        pred = predict_leader(lines, programmes, profile, exp, x0,
+                              float(exp.actuation.leader_lag_s))
+    elif scripted and exp.leader.signals == "ignore":
+        pred = _predict_ignore(lines, programmes, profile, exp, x0)
+    for j, s in enumerate(lines):
+        pr = programmes[s.tls]
+        sp = pr.split(s.link)
+        text = (f"    {s.tls} at {s.position_m:.1f} m ({s.from_edge} -> {s.to_edge}, link "
+                f"{s.link}): {pr.kind}, cycle {pr.cycle_s:g} s, green {sp['green_s']:g} s, "
+                f"yellow {sp['yellow_s']:g} s, red {sp['red_s']:g} s")
+        if not scripted:
+            text += "; leader: SUMO's car following (it stops at red)"
+        elif pred is None:
+            text += f"; leader: depends on the traffic ({pr.kind} programme)"
+        else:
+            when = pred["crossings"][j]
+            stops = pred["stops"].get(j, [])
+            if stops and exp.leader.signals == "obey":
+                text += "; leader: stopped " + ", ".join(
+                    f"at {a:.1f} s for {w:.1f} s" for a, w in stops)
+            elif when is not None:
+                state, _ = pr.state_at(s.link, when)
+                word = "red: a red crossing" if state in RED_STATES else _link_word(state)
+                text += f"; leader: crosses at {when:.1f} s ({word})"
+            else:
+                text += "; leader: not reached within the horizon"
+        out.append(text)
+    if pred is not None:
+        total = sum(len(v) for v in pred["stops"].values())
+        out.append(f"  leader ({exp.leader.profile}, signals = {exp.leader.signals!r}): "
+                   f"{total} stop(s), {pred['red_crossings']} red crossing(s) predicted from "
+                   "the programmes and the profile")
+    return out
+
+
+def _predict_ignore(lines, programmes, profile, exp, x0) -> dict[str, Any]:
+    """The ``ignore`` leader crosses where its profile takes it (profile distance)."""
+    crossings: dict[int, float | None] = {}
+    red = 0
+    horizon = exp.duration_s
+    for j, s in enumerate(lines):
+        t = time_at_distance(profile, s.position_m - x0, horizon)
+        crossings[j] = t
+        if t is not None and programmes[s.tls].state_at(
+                s.link, math.ceil(t / exp.step_s - 1e-9) * exp.step_s)[0] in RED_STATES:
+            red += 1
+    return {"stops": {}, "crossings": crossings, "red_crossings": red}
+
+
+def time_at_distance(profile: LeaderProfile, d: float, horizon: float) -> float | None:
+    """The first time at which the profile has driven ``d`` metres (None beyond the horizon)."""
+    if d <= 0:
+        return 0.0
+    if profile.distance(horizon) < d:
+        return None
+    lo, hi = 0.0, horizon
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if profile.distance(mid) >= d:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo < 1e-9:
+            break
+    return hi
+
+
+# --------------------------------------------------------------------------- the layer
+
+
+class SignalLayer:
+    """The signal layer of one SUMO run: the ``obey`` leader's cap, the observer, and the
+    record for ``metrics.json`` (:func:`platoon.analysis.signals.signal_section`).
+
+    The runner calls :meth:`begin_step` with every snapshot before the step,
+    :meth:`leader_command` wraps the profile's command, :meth:`after_step` sees the new
+    snapshot; nothing else runs per step.
+
+    Parameters
+    ----------
+    exp : Experiment
+    live : platoon.sumo.signals.LiveSignals
+    profile : LeaderProfile
+    snap : Snapshot
+        Where control starts.
+    events : list of Event
+        The plant's events (``red-crossing``, ``signal-stop`` are appended).
+    """
+
+    def __init__(self, exp: Experiment, live: Any, profile: LeaderProfile, snap: Any,
+                 events: list) -> None:
+        self.exp = exp
+        self.live = live
+        self.lines = live.lines
+        self.profile = profile
+        self.observer = SignalObserver(self.lines, tuple(exp.platoon.ids), live.state,
+                                       live.red_since, events, snap.position_m,
+                                       snap.speed_mps)
+        self.leader = None
+        if exp.leader.profile != "traffic" and exp.leader.signals == "obey":
+            self.leader = ObeyingLeader(
+                self.lines, live.state, profile, exp.step_s, exp.platoon.stop_decel_mps2,
+                float(exp.platoon.decel_max_mps2[0]), float(exp.platoon.accel_max_mps2[0]))
+        self.start = snap
+        self.last = snap
+        self._snap = snap
+        self._x0 = float(snap.position_m[0])
+        self._v0 = float(snap.speed_mps[0])
+
+    def begin_step(self, snap: Any) -> None:
+        """The snapshot the next step starts from."""
+        self._snap = snap
+        self._x0 = float(snap.position_m[0])
+        self._v0 = float(snap.speed_mps[0])
+
+    def leader_command(self, command: Callable[[float], float]) -> Callable[[float], float]:
+        """``command`` (the profile's) capped by :class:`ObeyingLeader` when it obeys."""
+        lead = self.leader
+        if lead is None:
+            return command
+
+        def capped(t: float) -> float:
+            return lead.command(t, self._x0, self._v0, command(t))
+
+        return capped
+
+    def after_step(self, new: Any) -> None:
+        """Crossings and stops of the step that ended in ``new``."""
+        s = self._snap
+        self.observer.after_step(s.time_s, s.position_m, new.time_s, new.position_m,
+                                 new.speed_mps)
+        self.last = new
+
+
+def start_signals(exp: Experiment, plant: Any, profile: LeaderProfile,
+                  snap: Any) -> SignalLayer | None:
+    """The signal layer of a run (None on the ideal plant and on a route without signals,
+    where nothing of it runs). SUMO-driven followers (SUMO's own models) cross reds as the
+    laws' members do when they cross as a unit."""
+    if exp.plant != "sumo":
+        return None
+    live = plant.signals()
+    if live is None:
+        return None
+    from platoon.config import NATIVE_PROTOCOLS
+
+    if exp.controller.protocol in NATIVE_PROTOCOLS and exp.platoon.at_signal == "as-unit":
+        live.ignore_red(tuple(exp.platoon.ids)[1:])
+    return SignalLayer(exp, live, profile, snap, plant.events)
