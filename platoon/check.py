@@ -36,6 +36,9 @@ class CheckResult:
     starts: list[tuple[str, int, float]] = field(default_factory=list)
     traffic: dict[str, object] = field(default_factory=dict)
     wall_s: float = 0.0
+    #: what the scripted leader will do at the route's signals
+    #: (:func:`platoon.signals.predict_leader`), None without signals or for a traffic leader
+    signal_prediction: dict | None = None
 
 
 def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckResult:
@@ -102,8 +105,9 @@ def check_experiment(path: str | Path, overrides: dict | None = None) -> CheckRe
         from platoon.leader import leader_profile
         from platoon.signals import describe
 
-        out += describe(road.stop_lines, programmes, exp, leader_profile(exp),
-                        float(snap.position_m[0]))
+        said, res.signal_prediction = describe(road.stop_lines, programmes, exp,
+                                               leader_profile(exp), float(snap.position_m[0]))
+        out += said
     else:
         out.append("  traffic lights: none")
     out.append(f"members (inserted after a {setup.warmup_s:g} s warm-up, at SUMO time "

@@ -19,7 +19,8 @@ leader cannot clear:
   the plant realises a held acceleration: the largest next speed ``v1`` from which a stop at
   ``b`` still ends at ``s*``, ``v1^2 = 2 b (D - (v + v1) h / 2)`` with ``D = s* - x``, i.e.
   ``v1 = (-b h + sqrt(b^2 h^2 + 8 b (D - v h / 2))) / 2``, and the command
-  ``u = max(min(u_p, (v1 - v) / h), -decel_max)`` (the platoon's own limit);
+  ``u = max(min(u_p, (v1 - v) / h), -decel_max)`` (the platoon's own limit); once
+  ``v <= b h`` the next step stops (at most ``b``: the curve alone would creep on);
 * a yellow is *cleared* when the line is reached before it ends at the current speed
   (``s - x <= v (t_switch - t)``); one that cannot be cleared is stopped for when the stop
   needs at most ``decel_max`` (``v^2 <= 2 decel_max (s - x)``), else the leader drives on
@@ -76,8 +77,6 @@ STOP_MARGIN_M = 1.0
 COMFORT_DECEL_MPS2 = 3.0
 #: The first member of a queue stops within this distance of the stop line [m].
 QUEUE_HEAD_M = 30.0
-#: Below this remaining distance to the stop point the leader is held at rest [m].
-_SNAP_M = 0.01
 _EPS_S = 1e-6
 
 LEADER_MODES = ("obey", "ignore")
@@ -339,11 +338,10 @@ class ObeyingLeader:
                 return math.inf
         elif c not in RED_STATES:
             return math.inf
-        rest = line - STOP_MARGIN_M - x - v * h / 2
-        if rest <= _SNAP_M:
-            nxt = 0.0
-        else:
-            nxt = (-b * h + math.sqrt(b * b * h * h + 8 * b * rest)) / 2
+        rest = max(line - STOP_MARGIN_M - x - v * h / 2, 0.0)
+        nxt = (-b * h + math.sqrt(b * b * h * h + 8 * b * rest)) / 2
+        if v <= b * h and nxt <= v:
+            nxt = 0.0  # the stop's last step, at most b (the curve would creep on)
         return max((nxt - v) / h, -self.decel)
 
 
@@ -536,9 +534,11 @@ def predict_leader(lines: Sequence[StopLine], programmes: dict[str, Programme],
 
 
 def describe(lines: Sequence[StopLine], programmes: dict[str, Programme], exp: Experiment,
-             profile: LeaderProfile, x0: float) -> list[str]:
+             profile: LeaderProfile, x0: float) -> tuple[list[str], dict[str, Any] | None]:
     """``platoon check``'s lines on the signals of the route: each with its programme, its
-    cycle and the route's link's split, and what a scripted leader will do there."""
+    cycle and the route's link's split, and what a scripted leader will do there; and that
+    prediction (:func:`predict_leader`; None for a ``traffic`` leader or actuated
+    signals)."""
     out = ["  traffic lights: " + ", ".join(f"{s.tls} at {s.position_m:.1f} m" for s in lines),
            "  each signal (its stop line; cycle, and green/yellow/red of the route's link per "
            "cycle):"]
@@ -578,7 +578,7 @@ def describe(lines: Sequence[StopLine], programmes: dict[str, Programme], exp: E
         out.append(f"  leader ({exp.leader.profile}, signals = {exp.leader.signals!r}): "
                    f"{total} stop(s), {pred['red_crossings']} red crossing(s) predicted from "
                    "the programmes and the profile")
-    return out
+    return out, pred
 
 
 def _predict_ignore(lines, programmes, profile, exp, x0) -> dict[str, Any]:

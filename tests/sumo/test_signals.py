@@ -1,0 +1,334 @@
+"""Platoons at traffic signals on a real signalised SUMO grid (issue 26).
+
+The shipped example (``urban-signals.toml`` on ``sumo_scenarios/grid``: a netgenerate 5 x 5
+grid, static 90 s signals, the middle row west to east through five of them) runs on
+libsumo; what the signal layer recorded is checked against an independent reading: each
+member's stop-line crossings interpolated from ``trajectories.parquet`` and the signal
+state at that step from the network file's own programmes (sumolib, SUMO's offset rule
+``(T - offset) mod cycle``), not from libsumo.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from platoon.check import check_experiment
+from platoon.config import experiment_from_dict, load_experiment
+from platoon.runner import simulate
+from platoon.signals import RED_STATES
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "sumo_scenarios" / "experiments" / "urban-signals.toml"
+NET = REPO / "sumo_scenarios" / "grid" / "grid.net.xml.gz"
+#: The example's route: stop lines of A2..E2 (left2A2 is 192.8 m, blocks 200 m).
+LINES = {"A2": 192.8, "B2": 392.8, "C2": 592.8, "D2": 792.8, "E2": 992.8}
+LINK = 13  # the west-east straight link of each junction's state string
+
+
+def _programmes():
+    import sumolib
+
+    net = sumolib.net.readNet(str(NET), withPrograms=True)
+    out = {}
+    for tls in LINES:
+        prog = list(net.getTLS(tls).getPrograms().values())[0]
+        out[tls] = (float(prog.getOffset()),
+                    [(float(p.duration), p.state) for p in prog.getPhases()])
+    return out
+
+
+PROGRAMMES = _programmes()
+
+
+def state_from_file(tls: str, sumo_time: float, link: int = LINK) -> str:
+    """The link's state SUMO shows at ``sumo_time`` by the net file's programme: cycle
+    position ``(T - offset) mod cycle``, a phase showing on (start, end]."""
+    offset, phases = PROGRAMMES[tls]
+    cycle = sum(d for d, _ in phases)
+    pos = (sumo_time - offset) % cycle
+    if pos < 1e-6:
+        pos = cycle
+    end = 0.0
+    for d, state in phases:
+        end += d
+        if pos <= end + 1e-6:
+            return state[link]
+    return phases[-1][1][link]
+
+
+def sumo_t0(events: pd.DataFrame) -> float:
+    """SUMO time at control start (all members inserted in the same step)."""
+    text = events.query("kind == 'insertion'").detail.iloc[0]
+    return float(re.search(r"SUMO time ([0-9.]+) s", text).group(1))
+
+
+def crossings(traj: pd.DataFrame, t0: float, lines: dict | None = None
+              ) -> list[tuple[int, str, float, str]]:
+    """(vehicle, tls, step-end time, state) of every stop-line crossing, from the log."""
+    out = []
+    for v, g in traj.groupby("vehicle"):
+        t = g.time_s.to_numpy()
+        x = g.position_m.to_numpy()
+        for tls, s in (lines or LINES).items():
+            k = np.flatnonzero((x[:-1] < s) & (x[1:] >= s))
+            for i in k:
+                out.append((int(v), tls, float(t[i + 1]), state_from_file(tls, t[i + 1] + t0)))
+    return out
+
+
+def example(overrides: dict | None = None) -> dict:
+    from platoon.schema import read_toml
+
+    d = read_toml(EXAMPLE)
+    d["base_dir"] = str(EXAMPLE.parent)
+    d.setdefault("output", {})["report"] = False
+    for k, v in (overrides or {}).items():
+        d[k] = {**d.get(k, {}), **v} if isinstance(v, dict) else v
+    return d
+
+
+@pytest.fixture(scope="module")
+def obey(tmp_path_factory):
+    return simulate(experiment_from_dict(example()), tmp_path_factory.mktemp("s") / "obey")
+
+
+@pytest.fixture(scope="module")
+def ignore(tmp_path_factory):
+    d = example({"leader": {"signals": "ignore"}})
+    return simulate(experiment_from_dict(d), tmp_path_factory.mktemp("s") / "ignore")
+
+
+def test_the_obeying_leader_stops_at_every_red_it_meets_and_crosses_none(obey):
+    """Wherever the link was red while the leader was in the last 5 m before the line, it
+    stood still there (< 0.1 m/s); it crossed no line at red (file programmes, not the
+    tool's record); it stopped at A2 and B2 and drove through C2 (yellow it could clear),
+    D2 and E2."""
+    traj, ev = obey.trajectories, obey.events
+    t0 = sumo_t0(ev)
+    lead = traj.query("vehicle == 0")
+    t, x, v = lead.time_s.to_numpy(), lead.position_m.to_numpy(), lead.speed_mps.to_numpy()
+    met = []
+    for tls, s in LINES.items():
+        near = (x >= s - 5.0) & (x < s)
+        red = np.array([state_from_file(tls, tt + t0) in RED_STATES for tt in t])
+        if (near & red).any():
+            met.append(tls)
+            assert v[near].min() < 0.1, tls
+        past = x >= s
+        assert not (past & red & (np.r_[False, ~past[:-1]])).any(), tls  # no crossing at red
+    assert met == ["A2", "B2"]
+    for vid, tls, _, state in crossings(traj, t0):
+        if vid == 0:
+            assert state not in RED_STATES, tls
+    assert "platoon.0" not in set(ev.query("kind == 'red-crossing'").vehicle)
+    stops = ev.query("kind == 'signal-stop' and vehicle == 'platoon.0'")
+    assert list(stops.other) == ["A2", "B2"]
+    assert x.max() > LINES["E2"]  # through all five
+    sig = obey.metrics.signals
+    assert sig["leader_capped_steps"] > 0 and sig["stops_per_vehicle"] == [2] * 6
+
+
+def test_every_red_crossing_is_an_event_as_a_unit_and_with_ignore(obey, ignore):
+    """The followers cross behind their leader (as-unit) and the ignore leader drives its
+    profile through: the red-crossing events are exactly the crossings at red read from the
+    trajectories and the net file's programmes, each with its seconds into red."""
+    for run, expected_leader in ((obey, 0), (ignore, 3)):
+        t0 = sumo_t0(run.events)
+        independent = sorted((f"platoon.{v}", tls, round(t, 1))
+                             for v, tls, t, st in crossings(run.trajectories, t0)
+                             if st in RED_STATES)
+        ev = run.events.query("kind == 'red-crossing'")
+        recorded = sorted(zip(ev.vehicle, ev.other, ev.time_s.round(1), strict=True))
+        assert recorded == independent and recorded
+        assert sum(1 for v, _, _ in recorded if v == "platoon.0") == expected_leader
+        sig = run.metrics.signals
+        assert sig["red_crossings"] == len(recorded)
+        late = [float(re.match(r"([0-9.]+) s into red", d).group(1)) for d in ev.detail]
+        assert all(0 <= s <= 48.0 for s in late)
+        assert sig["max_seconds_into_red"] == pytest.approx(max(late), abs=0.01)
+    # in the example the leader clears C2's yellow; three followers cross C2 at red, the
+    # latest 3.5 s into it
+    ev = obey.events.query("kind == 'red-crossing'")
+    assert list(ev.other) == ["C2"] * 3 and list(ev.vehicle) == [f"platoon.{i}" for i in (3, 4, 5)]
+    # a leader that ignores signals loses no time against its free run
+    assert ignore.metrics.signals["time_lost_s"][0] == pytest.approx(0.0, abs=1e-6)
+    assert ignore.metrics.signals["stops"] == 0
+
+
+def test_time_lost_and_the_stop_waves(obey):
+    """The leader's time lost against its free run is its waits plus, per stop, the time
+    braking at b and accelerating at accel_max cost at 12 m/s (v/2b + v/2a); each stop wave
+    starts where the leader began to brake and holds the minimum gap and the worst spacing
+    error of the followers over its window (recomputed from the log)."""
+    sig = obey.metrics.signals
+    lead = obey.trajectories.query("vehicle == 0")
+    wait = 0.1 * np.count_nonzero(lead.speed_mps.to_numpy() < 1e-9)
+    v, b, a = 12.0, 3.0, 2.5
+    assert sig["time_lost_s"][0] == pytest.approx(wait + 2 * (v / (2 * b) + v / (2 * a)),
+                                                  abs=0.5)
+    waves = sig["stop_waves"]
+    assert [w["tls"] for w in waves] == ["A2", "B2"]
+    traj = obey.trajectories
+    fol = traj.query("vehicle > 0")
+    for w in waves:
+        assert w["stopped"] == list(range(6)) and w["cleared"]
+        win = fol[(fol.time_s >= w["start_s"] - 1e-9) & (fol.time_s <= w["end_s"] + 1e-9)]
+        assert w["min_gap_m"] == pytest.approx(win.gap_m.min(), abs=1e-12)
+        assert w["worst_spacing_error_m"] == pytest.approx(win.spacing_error_m.abs().max(),
+                                                           abs=1e-12)
+        braking = lead[(lead.time_s >= w["start_s"]) & (lead.time_s < w["first_stop_s"])]
+        assert (braking.accel_mps2 < -0.05).all()
+    json.dumps(obey.metrics.to_dict(), allow_nan=False)  # strict JSON
+
+
+def test_check_predicts_what_the_leader_does_at_each_signal(obey):
+    """platoon check's prediction (the programmes and the profile, no run) is what the run
+    did: the same stops at the same times, the same waits, the same crossings."""
+    res = check_experiment(EXAMPLE)
+    pred = res.signal_prediction
+    stops = obey.events.query("kind == 'signal-stop' and vehicle == 'platoon.0'")
+    predicted = [(j, a) for j, ss in pred["stops"].items() for a, _ in ss]
+    assert [round(a, 1) for _, a in predicted] == list(stops.time_s.round(1))
+    lead = obey.trajectories.query("vehicle == 0")
+    t0 = sumo_t0(obey.events)
+    run_cross = {tls: t for v, tls, t, _ in crossings(obey.trajectories, t0) if v == 0}
+    for j, tls in enumerate(LINES):
+        if pred["crossings"][j] is not None:
+            assert pred["crossings"][j] == pytest.approx(run_cross[tls], abs=1e-6)
+    waits = [w for ss in pred["stops"].values() for _, w in ss]
+    still = lead.speed_mps.to_numpy() < 0.1
+    assert sum(waits) == pytest.approx(0.1 * np.count_nonzero(still), abs=0.25)
+    text = "\n".join(res.lines)
+    assert "A2 at 192.8 m" in text and "leader: stopped at 11.8 s" in text
+    assert "C2 at 592.8 m" in text and "crosses at 109.2 s (yellow)" in text
+    assert "2 stop(s), 0 red crossing(s) predicted" in text
+
+
+def test_the_programmes_read_from_libsumo_match_sumo_every_step_and_the_file(tmp_path):
+    """The programmes anchored at control start (phase, start; from getNextSwitch) give the
+    state libsumo shows at every step of 200 s on every link, and the network file's
+    programmes with SUMO's offset rule give the same; the route's stop lines lie where
+    getNextTLS says they are."""
+    import libsumo
+
+    from platoon.sumo import SumoPlant, sumo_setup
+
+    exp = experiment_from_dict(example({"duration_s": 200.0}))
+    with SumoPlant(sumo_setup(exp)) as plant:
+        snap = plant.start()
+        live = plant.signals()
+        assert [s.tls for s in live.lines] == list(LINES)
+        np.testing.assert_allclose([s.position_m for s in live.lines], list(LINES.values()),
+                                   atol=1e-6)
+        nxt = libsumo.vehicle.getNextTLS("platoon.0")[0]
+        assert nxt[0] == "A2" and nxt[1] == LINK
+        assert snap.position_m[0] + nxt[2] == pytest.approx(LINES["A2"], abs=1e-6)
+        t0 = float(libsumo.simulation.getTime())
+        bad = 0
+        for _ in range(2000):
+            libsumo.simulationStep()
+            t = float(libsumo.simulation.getTime())
+            for tls, prog in live.programmes.items():
+                shown = libsumo.trafficlight.getRedYellowGreenState(tls)
+                for link in range(len(shown)):
+                    bad += prog.state_at(link, t - t0)[0] != shown[link]
+                bad += state_from_file(tls, t) != shown[LINK]
+        assert bad == 0
+
+
+def test_obey_is_exact_where_no_red_binds(tmp_path):
+    """Where the leader meets a green (B2) and a yellow it clears (C2, entered 0.7 s into
+    its yellow), obey and ignore drive the same trajectories to the last bit, with the same
+    events (the tail crossing C2 at red in both): the decisions ran, the cap never bound."""
+    runs = {}
+    for mode in ("obey", "ignore"):
+        d = example({"duration_s": 24.0, "platoon": {"size": 3},
+                     "leader": {"signals": mode},
+                     "sumo": {"from_edge": "A2B2", "to_edge": "C2D2", "depart_pos_m": 150.0}})
+        runs[mode] = simulate(experiment_from_dict(d), tmp_path / mode)
+    a, b = (runs[m].trajectories for m in ("obey", "ignore"))
+    assert (a.position_m.to_numpy() == b.position_m.to_numpy()).all()
+    assert (a.speed_mps.to_numpy() == b.speed_mps.to_numpy()).all()
+    ea, eb = (runs[m].events.drop(columns="detail") for m in ("obey", "ignore"))
+    pd.testing.assert_frame_equal(ea, eb)
+    assert runs["obey"].metrics.signals["leader_capped_steps"] == 0
+    t0 = sumo_t0(runs["obey"].events)
+    route = {"B2": 185.6, "C2": 385.6}  # the stop lines of A2B2 B2C2 C2D2
+    np.testing.assert_allclose([x["stop_line_m"] for x in
+                                runs["obey"].metrics.signals["lines"]], list(route.values()))
+    lead = {tls: st for v, tls, _, st in crossings(a, t0, route) if v == 0}
+    assert lead == {"B2": "G", "C2": "y"}
+    assert set(runs["obey"].events.query("kind == 'red-crossing'").other) == {"C2"}
+
+
+def test_sumo_driven_followers_cross_as_a_unit_too(tmp_path):
+    """SUMO's own ACC (sumo-acc) drives the followers with SUMO's checks on: as-unit, they
+    are let through reds as the laws' followers are (speed mode without bit 4), so the tail
+    crosses C2 at red behind a leader that cleared the yellow, recorded."""
+    d = example({"duration_s": 125.0,
+                 "controller": {"protocol": "sumo-acc"},
+                 "platoon": {"spacing_policy": "time-headway", "headway_s": 1.0,
+                             "standstill_m": 2.0}})
+    run = simulate(experiment_from_dict(d), tmp_path / "acc")
+    ev = run.events.query("kind == 'red-crossing'")
+    assert set(ev.other) == {"C2"} and "platoon.0" not in set(ev.vehicle) and len(ev) >= 2
+    assert run.status == "ok"
+
+
+def test_a_traffic_leader_is_sumo_driven_and_has_no_free_run(tmp_path):
+    d = example({"duration_s": 40.0, "leader": {"profile": "traffic", "speed_mps": 12.0}})
+    run = simulate(experiment_from_dict(d), tmp_path / "traffic")
+    sig = run.metrics.signals
+    assert sig["time_lost_s"] is None and "SUMO drives the leader" in sig["time_lost_reason"]
+    stops = run.events.query("kind == 'signal-stop' and vehicle == 'platoon.0'")
+    assert list(stops.other) == ["A2"]  # SUMO's car following stopped it at A2's red
+
+
+def test_the_example_runs_from_the_command_line_and_reports(tmp_path, capsys):
+    from platoon.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", str(EXAMPLE), "--out", str(out), "--quiet",
+                 "--set", "duration_s=60.0"]) == 0
+    html = (out / "report.html").read_text()
+    assert "<h2>Traffic signals</h2>" in html and "signal-lines" in html
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["signals"]["lines"][0]["tls"] == "A2" and m["signals"]["phases"][0]["red"]
+    from platoon.analysis.metrics import Metrics
+
+    assert Metrics.from_dict(m).to_dict() == m  # the record round-trips
+    assert load_experiment(out / "config.toml").leader.signals == "obey"
+
+
+def test_the_shipped_grid_is_what_its_netgenerate_configuration_builds(tmp_path):
+    """grid.net.xml.gz is netgenerate -c grid.netgcfg of the pinned wheel: the same edges,
+    lanes and signal programmes."""
+    import gzip
+    import subprocess
+    import xml.etree.ElementTree as ET
+
+    from platoon.scenarios import _sumo_tool
+
+    exe, env = _sumo_tool("netgenerate")
+    out = tmp_path / "rebuilt.net.xml"
+    subprocess.run([str(exe), "-c", "grid.netgcfg", "--output-file", str(out)],
+                   cwd=NET.parent, env=env, check=True, capture_output=True)
+
+    def digest(root):
+        lanes = sorted((ln.get("id"), ln.get("length"), ln.get("speed"))
+                       for e in root.iter("edge") for ln in e.iter("lane"))
+        tls = sorted((t.get("id"), t.get("offset"),
+                      tuple((p.get("duration"), p.get("state")) for p in t.iter("phase")))
+                     for t in root.iter("tlLogic"))
+        return lanes, tls
+
+    with gzip.open(NET) as fh:
+        shipped = digest(ET.parse(fh).getroot())
+    assert digest(ET.parse(out).getroot()) == shipped
+    assert {"A2", "B2", "C2", "D2", "E2"} <= {t[0] for t in shipped[1]} and shipped[0]
