@@ -77,6 +77,8 @@ STOP_MARGIN_M = 1.0
 COMFORT_DECEL_MPS2 = 3.0
 #: The first member of a queue stops within this distance of the stop line [m].
 QUEUE_HEAD_M = 30.0
+#: The observer skips at most this many steps between full checks.
+MAX_SKIP_STEPS = 20
 _EPS_S = 1e-6
 
 LEADER_MODES = ("obey", "ignore")
@@ -386,6 +388,11 @@ class SignalObserver:
         When the link of stop line ``j`` turned red, read at ``t`` (None if not red).
     events : list of Event
     x0, v0 : initial positions and speeds
+    step_s, accel_mps2, decel_mps2 : float
+        The step and bounds of any member's acceleration and deceleration: between full
+        checks the observer skips the steps in which no member can reach its next stop line
+        or slow down below :data:`MOVING_SPEED_MPS` (the per-step cost of the record is then
+        one comparison; :data:`MAX_SKIP_STEPS` at most).
     """
 
     lines: Sequence[StopLine]
@@ -395,82 +402,111 @@ class SignalObserver:
     events: list
     x0: np.ndarray
     v0: np.ndarray
+    step_s: float = 0.1
+    accel_mps2: float = 10.0
+    decel_mps2: float = 10.0
     crossings: list[Crossing] = field(default_factory=list)
     stops: list[Stop] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         n = len(self.ids)
-        self.pos = np.array([s.position_m for s in self.lines] + [np.inf])
+        self.pos = [float(s.position_m) for s in self.lines] + [math.inf]
         x0 = np.asarray(self.x0, float)
-        self.next = np.searchsorted(self.pos[:-1], x0, side="right").astype(int)
-        self.next_pos = self.pos[self.next]
-        self.armed = np.asarray(self.v0, float) > MOVING_SPEED_MPS
-        self.unarmed = not bool(self.armed.all())
-        self.held = np.full(n, -1)  # the stop line a member is stopped for (-1: none)
-        self.any_held = False
-        self.start_x = x0.copy()
+        self.next = np.searchsorted(self.pos[:-1], x0, side="right").astype(int).tolist()
+        self.next_pos = [self.pos[j] for j in self.next]
+        self.armed = (np.asarray(self.v0, float) > MOVING_SPEED_MPS).tolist()
+        self.held = [-1] * n  # the stop line a member is stopped for (-1: none)
+        self.skip = 0  # steps in which nothing can happen (see step_s)
 
     def after_step(self, t0: float, x_prev: np.ndarray, t: float, x: np.ndarray,
                    v: np.ndarray) -> None:
-        """Record what happened in the step from ``t0`` to ``t`` (the new state ``x``, ``v``)."""
-        if np.count_nonzero(x >= self.next_pos):
-            self._crossed(t0, x_prev, t, x, v)
-        if self.unarmed:
-            self.armed |= v > MOVING_SPEED_MPS
-            self.unarmed = not bool(self.armed.all())
-        if self.any_held:
-            go = (v > STOP_SPEED_MPS) & (self.held >= 0)
-            if np.count_nonzero(go):
-                self.held[go] = -1
-                self.any_held = bool(np.count_nonzero(self.held >= 0))
-        if np.count_nonzero(self.armed & (v < STOP_SPEED_MPS)):
-            self._stopped(t, x, v)
+        """Record what happened in the step from ``t0`` to ``t`` (the new state ``x``, ``v``).
 
-    def _crossed(self, t0: float, x_prev: np.ndarray, t: float, x: np.ndarray,
-                 v: np.ndarray) -> None:
-        for i in np.flatnonzero(x >= self.next_pos):
-            while x[i] >= self.pos[self.next[i]]:
-                j = int(self.next[i])
-                line = self.lines[j]
-                dx = float(x[i] - x_prev[i])
-                frac = (line.position_m - float(x_prev[i])) / dx if dx > 0 else 1.0
-                tc = t0 + min(max(frac, 0.0), 1.0) * (t - t0)
-                c, _ = self.state(j, t)
-                late = None
-                if c in RED_STATES:
-                    since = self.red_since(j, t)
-                    late = None if since is None else tc - since
-                    self.events.append(Event(
-                        t, "red-crossing", self.ids[i], line.tls,
-                        (f"{late:.2f} s into red" if late is not None else "red")
-                        + f"; signal {line.tls} link {line.link} ({line.from_edge} -> "
-                        f"{line.to_edge}), stop line at x = {line.position_m:.2f} m, crossed "
-                        f"at {float(v[i]):.2f} m/s, t = {tc:.2f} s"))
-                self.crossings.append(Crossing(tc, int(i), j, c, float(v[i]), late))
-                self.next[i] += 1
-            self.next_pos[i] = self.pos[self.next[i]]
+        One pass over the members in Python scalars (cheaper than numpy's per-call cost for
+        platoons of tens; a few percent of SUMO's own per-vehicle cost for thousands),
+        which also bounds how many next steps cannot hold a crossing, a stop or a member
+        moving off again (they are skipped): from speed ``v`` a member drives at most
+        ``v T + a T^2 / 2`` in ``T``, and changes speed by at most ``a T`` up, ``b T`` down.
+        """
+        if self.skip:
+            self.skip -= 1
+            return
+        xs, vs = x.tolist(), v.tolist()
+        next_pos, armed, held = self.next_pos, self.armed, self.held
+        ahead, fastest, soon = math.inf, 0.0, math.inf
+        a, b = self.accel_mps2, self.decel_mps2
+        for i, xi in enumerate(xs):
+            vi = vs[i]
+            if xi >= next_pos[i]:
+                self._crossed(i, t0, float(x_prev[i]), t, xi, vi)
+            if vi >= MOVING_SPEED_MPS:
+                armed[i] = True
+                held[i] = -1
+                if vi > fastest:
+                    fastest = vi
+                soon = min(soon, (vi - STOP_SPEED_MPS) / b)  # until it can stop
+            else:
+                if held[i] >= 0 and vi > STOP_SPEED_MPS:
+                    held[i] = -1
+                if armed[i] and vi < STOP_SPEED_MPS:
+                    self._stopped(i, t, xi, vi)
+                if armed[i]:
+                    soon = min(soon, (vi - STOP_SPEED_MPS) / b)  # until it can stop
+                else:
+                    soon = min(soon, (MOVING_SPEED_MPS - vi) / a)  # until it moves off
+                if held[i] >= 0:
+                    soon = min(soon, (STOP_SPEED_MPS - vi) / a)
+                if vi > fastest:
+                    fastest = vi
+            gap = next_pos[i] - xi
+            if gap < ahead:
+                ahead = gap
+        # time until any member can reach its next stop line: v T + a T^2 / 2 = ahead
+        reach = (-fastest + math.sqrt(fastest * fastest + 2 * a * ahead)) / a \
+            if math.isfinite(ahead) else math.inf
+        k = min(reach, soon) / self.step_s
+        self.skip = max(int(min(k, MAX_SKIP_STEPS)) - 1, 0)
 
-    def _stopped(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
-        for i in np.flatnonzero(self.armed & (v < STOP_SPEED_MPS)):
-            self.armed[i] = False
-            self.unarmed = True
-            j = int(self.next[i])
-            if j >= len(self.lines):
-                continue
-            c, _ = self.state(j, t)
-            ahead = float(self.pos[j] - x[i])
-            queued = ahead <= QUEUE_HEAD_M or (i > 0 and self.held[i - 1] == j)
-            if is_green(c) or not queued:
-                continue
-            self.held[i] = j
-            self.any_held = True
+    def _crossed(self, i: int, t0: float, x0: float, t: float, x: float, v: float) -> None:
+        while x >= self.pos[self.next[i]]:
+            j = self.next[i]
             line = self.lines[j]
-            since = self.red_since(j, t)
-            self.stops.append(Stop(t, int(i), j, c, ahead, since))
-            self.events.append(Event(
-                t, "signal-stop", self.ids[i], line.tls,
-                f"stopped {ahead:.2f} m before the stop line of signal {line.tls} "
-                f"({_link_word(c)}) at x = {float(x[i]):.2f} m"))
+            dx = x - x0
+            frac = (line.position_m - x0) / dx if dx > 0 else 1.0
+            tc = t0 + min(max(frac, 0.0), 1.0) * (t - t0)
+            c, _ = self.state(j, t)
+            late = None
+            if c in RED_STATES:
+                since = self.red_since(j, t)
+                late = None if since is None else tc - since
+                self.events.append(Event(
+                    t, "red-crossing", self.ids[i], line.tls,
+                    (f"{late:.2f} s into red" if late is not None else "red")
+                    + f"; signal {line.tls} link {line.link} ({line.from_edge} -> "
+                    f"{line.to_edge}), stop line at x = {line.position_m:.2f} m, crossed "
+                    f"at {v:.2f} m/s, t = {tc:.2f} s"))
+            self.crossings.append(Crossing(tc, i, j, c, v, late))
+            self.next[i] += 1
+        self.next_pos[i] = self.pos[self.next[i]]
+
+    def _stopped(self, i: int, t: float, x: float, v: float) -> None:
+        self.armed[i] = False
+        j = self.next[i]
+        if j >= len(self.lines):
+            return
+        c, _ = self.state(j, t)
+        ahead = self.pos[j] - x
+        queued = ahead <= QUEUE_HEAD_M or (i > 0 and self.held[i - 1] == j)
+        if is_green(c) or not queued:
+            return
+        self.held[i] = j
+        line = self.lines[j]
+        since = self.red_since(j, t)
+        self.stops.append(Stop(t, i, j, c, ahead, since))
+        self.events.append(Event(
+            t, "signal-stop", self.ids[i], line.tls,
+            f"stopped {ahead:.2f} m before the stop line of signal {line.tls} "
+            f"({_link_word(c)}) at x = {x:.2f} m"))
 
 
 # --------------------------------------------------------------------------- checks
@@ -641,9 +677,12 @@ class SignalLayer:
         self.live = live
         self.lines = live.lines
         self.profile = profile
-        self.observer = SignalObserver(self.lines, tuple(exp.platoon.ids), live.state,
-                                       live.red_since, events, snap.position_m,
-                                       snap.speed_mps)
+        # SUMO may brake a member it drives at its emergency deceleration (9 m/s^2 or more)
+        self.observer = SignalObserver(
+            self.lines, tuple(exp.platoon.ids), live.state, live.red_since, events,
+            snap.position_m, snap.speed_mps, exp.step_s,
+            float(np.max(exp.platoon.accel_max_mps2)) + 1.0,
+            max(float(np.max(exp.platoon.decel_max_mps2)), 9.0) + 1.0)
         self.leader = None
         if exp.leader.profile != "traffic" and exp.leader.signals == "obey":
             self.leader = ObeyingLeader(
@@ -652,14 +691,10 @@ class SignalLayer:
         self.start = snap
         self.last = snap
         self._snap = snap
-        self._x0 = float(snap.position_m[0])
-        self._v0 = float(snap.speed_mps[0])
 
     def begin_step(self, snap: Any) -> None:
         """The snapshot the next step starts from."""
         self._snap = snap
-        self._x0 = float(snap.position_m[0])
-        self._v0 = float(snap.speed_mps[0])
 
     def leader_command(self, command: Callable[[float], float]) -> Callable[[float], float]:
         """``command`` (the profile's) capped by :class:`ObeyingLeader` when it obeys."""
@@ -668,7 +703,8 @@ class SignalLayer:
             return command
 
         def capped(t: float) -> float:
-            return lead.command(t, self._x0, self._v0, command(t))
+            s = self._snap
+            return lead.command(t, float(s.position_m[0]), float(s.speed_mps[0]), command(t))
 
         return capped
 

@@ -185,7 +185,8 @@ def test_the_observer_records_crossings_at_red_and_stops_in_a_queue():
         return ("G", 2.0) if t <= 2.0 else ("r", 1e9)
 
     obs = SignalObserver(lines, ("p0", "p1", "p2"), state, lambda j, t: 2.0 if t > 2 else None,
-                         events, np.array([45.0, 30.0, 20.0]), np.array([10.0, 10.0, 10.0]))
+                         events, np.array([45.0, 30.0, 20.0]), np.array([10.0, 10.0, 10.0]),
+                         step_s=1.5)  # the longest step below: no step is skipped
     obs.after_step(0.0, np.array([45.0, 30.0, 20.0]), 1.0, np.array([55.0, 40.0, 30.0]),
                    np.array([10.0, 10.0, 10.0]))
     obs.after_step(1.0, np.array([55.0, 40.0, 30.0]), 2.5, np.array([65.0, 51.0, 38.0]),

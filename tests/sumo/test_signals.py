@@ -332,3 +332,42 @@ def test_the_shipped_grid_is_what_its_netgenerate_configuration_builds(tmp_path)
         shipped = digest(ET.parse(fh).getroot())
     assert digest(ET.parse(out).getroot()) == shipped
     assert {"A2", "B2", "C2", "D2", "E2"} <= {t[0] for t in shipped[1]} and shipped[0]
+
+
+def test_a_plain_network_with_routes_and_random_trips(tmp_path):
+    """[sumo] net with the user's routes (a flow from a side street) and randomTrips demand
+    at 720 veh/h: after a 60 s warm-up SUMO holds the flow's and the trips' vehicles, the
+    trips at the stated rate (one every 5 s from 0 to the run's end, 80 s: 16 in all), the
+    same trips for the same seed; background_traffic = false leaves both out."""
+    from platoon.sumo import sumo_setup
+    from platoon.sumo.plain import random_trips
+
+    rou = tmp_path / "side.rou.xml"
+    rou.write_text('<routes><flow id="side" begin="0" end="60" period="10" from="B0B1" '
+                   'to="B3B4"/></routes>')
+    sumo = {"net": str(NET), "routes": [str(rou)], "random_trips_veh_per_h": 720.0,
+            "warmup_s": 60.0, "from_edge": "left2A2", "to_edge": "E2right2"}
+    d = example({"duration_s": 10.0, "sumo": sumo})
+    d["sumo"] = sumo
+    f = tmp_path / "plain.toml"
+    import tomli_w
+
+    f.write_text(tomli_w.dumps(d))
+    res = check_experiment(f)
+    trips = res.traffic["others_total"] + res.traffic["pending"]
+    assert 16 <= trips <= 16 + 6  # 16 trips, the flow's vehicles still on the network
+    assert res.traffic["others_total"] >= 12
+    setup = sumo_setup(load_experiment(f))
+    a = random_trips(setup, _mkdir(tmp_path / "a")).read_text()
+    b = random_trips(setup, _mkdir(tmp_path / "b")).read_text()
+    strip = re.compile(r"<!--.*?-->", re.S)  # randomTrips writes its command line
+    assert strip.sub("", a) == strip.sub("", b) and a.count("<trip ") == 16
+    d["sumo"] = {**sumo, "random_trips_veh_per_h": None, "background_traffic": False}
+    del d["sumo"]["random_trips_veh_per_h"]
+    f.write_text(tomli_w.dumps(d))
+    assert check_experiment(f).traffic["others_total"] == 0
+
+
+def _mkdir(p: Path) -> Path:
+    p.mkdir()
+    return p
