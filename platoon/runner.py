@@ -241,8 +241,6 @@ def simulate(
                 if link is not None:
                     link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
-                if signals is not None:
-                    signals.begin_step(snap)
                 new = plant.advance(policy)
                 if signals is not None and new is not None:
                     signals.after_step(new)

@@ -39,11 +39,12 @@ The record (:class:`SignalObserver`)
 Every stop-line crossing of every member (its time interpolated within the step), the
 ``red-crossing`` events (the state that governed the step of the crossing was red; with the
 seconds into red: crossing time minus the time the link turned red, walking back over the
-programme's consecutive red phases), and the ``signal-stop`` events: a member's speed falls
-below :data:`STOP_SPEED_MPS` (after having driven faster than :data:`MOVING_SPEED_MPS` since
-its last stop) while the link of its next stop line is not green, and it is the first of the
-queue (within :data:`QUEUE_HEAD_M` of the line) or queued behind a member stopped for the same
-line.
+programme's consecutive red phases), and the ``signal-stop`` events: a member stands (below
+:data:`STOP_SPEED_MPS`) while the link of its next stop line is not green and it is queued
+for it (within :data:`QUEUE_HEAD_M` of the line, plus the room of the members ahead of it:
+their lengths, standstill gaps and :data:`QUEUE_SLACK_M` each); once per member and red
+(a stop at yellow belongs to the red that follows it; creeping in the queue is no new
+stop).
 """
 
 from __future__ import annotations
@@ -68,15 +69,15 @@ RED_STATES = frozenset("rRu")
 YELLOW_STATES = frozenset("yY")
 #: A member counts as stopped below this speed [m/s].
 STOP_SPEED_MPS = 0.1
-#: ... and counts a new stop only after having driven faster than this since its last one.
-MOVING_SPEED_MPS = 1.0
 #: The obeying leader stops with its front this far before the stop line [m].
 STOP_MARGIN_M = 1.0
 #: Default comfortable deceleration of a stop at a signal [m/s^2] (at most decel_max): the
 #: deceleration traffic engineers take for the yellow interval (ITE: 3.0-3.4 m/s^2).
 COMFORT_DECEL_MPS2 = 3.0
-#: The first member of a queue stops within this distance of the stop line [m].
+#: The first member of a queue stops within this distance of the stop line [m]; each member
+#: behind it has the room of those ahead (length, standstill gap) and this much more.
 QUEUE_HEAD_M = 30.0
+QUEUE_SLACK_M = 10.0
 #: The observer skips at most this many steps between full checks.
 MAX_SKIP_STEPS = 20
 _EPS_S = 1e-6
@@ -278,12 +279,16 @@ class ObeyingLeader:
         The scripted profile (its speed is what the leader returns to after a stop).
     step_s, stop_decel_mps2, decel_max_mps2, accel_max_mps2 : float
         The step, the comfortable stop's deceleration ``b`` and the leader's limits.
+    exact : sequence of int
+        Stop lines whose programme is static (their next switch is exact: a leader standing
+        at such a red is held until it switches without asking again).
     """
 
     def __init__(self, lines: Sequence[StopLine], state: StateFn, profile: LeaderProfile,
                  step_s: float, stop_decel_mps2: float, decel_max_mps2: float,
-                 accel_max_mps2: float) -> None:
+                 accel_max_mps2: float, exact: Sequence[int] = ()) -> None:
         self.pos = [float(s.position_m) for s in lines]
+        self.exact = frozenset(exact)  # stop lines whose next switch is known exactly
         self.state = state
         self.profile = profile
         self.h = float(step_s)
@@ -292,6 +297,9 @@ class ObeyingLeader:
         self.accel = float(accel_max_mps2)
         self.next = 0  # the next stop line ahead of the leader
         self.off = False  # off its profile (after a cap): tracking the profile's speed back
+        self._skip = 0  # next steps in which no stop can become due (see command)
+        self._held = -1  # the stop line it stands at, at rest (see command)
+        self._held_until = -math.inf
         self._yellow: tuple[int, float] | None = None
         self._yellow_stop = False
         #: first time the cap bound, per stop line (the start of the leader's stop for it)
@@ -301,10 +309,23 @@ class ObeyingLeader:
 
     def command(self, t: float, x: float, v: float, base: float) -> float:
         """The leader's command for the step from ``t`` (state ``x``, ``v``; the profile's
-        command ``base``)."""
+        command ``base``).
+
+        On its profile and far from its next stop line the leader skips the steps in which
+        no stop can become due (even at ``accel_max`` all along, it is still outside the
+        braking curve's reach then): the profile's command is returned as it is."""
+        if self._skip and not self.off:
+            self._skip -= 1
+            return base
+        if v == 0.0 and self._held == self.next and (
+                t < self._held_until or self.state(self.next, t)[0] in RED_STATES):
+            self.capped_steps += 1  # standing at its stop point while the red lasts
+            return 0.0
         pos = self.pos
         while self.next < len(pos) and x >= pos[self.next]:
             self.next += 1
+        if not self.off and self.next < len(pos):
+            self._skip = self._far(x, v, pos[self.next])
         back = False
         if self.off:
             want = (self.profile.speed(t + self.h) - v) / self.h
@@ -316,10 +337,30 @@ class ObeyingLeader:
                 self.off = True
                 self.capped_steps += 1
                 self.first_cap_s.setdefault(self.next, t)
+                # at rest with nothing left to creep: held there while the red lasts (a
+                # static programme's red until its next switch, others read every step)
+                self._held = self.next if v == 0.0 and cap == 0.0 else -1
+                self._held_until = -math.inf
+                if self._held >= 0 and self.next in self.exact:
+                    c, switch = self.state(self.next, t)
+                    if c in RED_STATES:
+                        self._held_until = switch - _EPS_S
                 return cap
         if back:
             self.off = False
         return base
+
+    def _far(self, x: float, v: float, line: float) -> int:
+        """How many next steps certainly leave the cap unbound (:data:`MAX_SKIP_STEPS` at
+        most): after ``k`` steps at ``accel_max`` the leader is still beyond the zone in
+        which :meth:`_cap` looks at the signal."""
+        h, a, b = self.h, self.accel, self.b
+        for k in (MAX_SKIP_STEPS, 10, 5, 2):
+            vk = v + a * (k + 1) * h
+            if line - x - (v * k * h + a * (k * h) ** 2 / 2) > \
+                    STOP_MARGIN_M + vk * h + vk * vk / (2 * b) + 0.5:
+                return k
+        return 0
 
     def _cap(self, t: float, x: float, v: float, line: float) -> float:
         """The braking curve's command for the stop line at ``line``, or +inf where no stop
@@ -364,13 +405,14 @@ class Crossing:
 
 @dataclass
 class Stop:
-    """A member stopped for a signal (a ``signal-stop`` event)."""
+    """A member stopped for a signal (a ``signal-stop`` event): once per red it waits at."""
 
     time_s: float
     vehicle: int
     line: int
     state: str
     distance_m: float
+    #: when that red began (for a stop at yellow: when it ends and the red begins)
     red_since_s: float | None = None
 
 
@@ -388,11 +430,15 @@ class SignalObserver:
         When the link of stop line ``j`` turned red, read at ``t`` (None if not red).
     events : list of Event
     x0, v0 : initial positions and speeds
+    queue_m : sequence of float, optional
+        Per member, how far before its next stop line it may stand and still be queued for
+        it (default :data:`QUEUE_HEAD_M`: the room of the members ahead is the caller's).
     step_s, accel_mps2, decel_mps2 : float
         The step and bounds of any member's acceleration and deceleration: between full
         checks the observer skips the steps in which no member can reach its next stop line
-        or slow down below :data:`MOVING_SPEED_MPS` (the per-step cost of the record is then
-        one comparison; :data:`MAX_SKIP_STEPS` at most).
+        or come to a stop, and in which the signal a stopped member waits at cannot change
+        (the per-step cost of the record is then one comparison; :data:`MAX_SKIP_STEPS` at
+        most).
     """
 
     lines: Sequence[StopLine]
@@ -402,6 +448,7 @@ class SignalObserver:
     events: list
     x0: np.ndarray
     v0: np.ndarray
+    queue_m: Sequence[float] | None = None
     step_s: float = 0.1
     accel_mps2: float = 10.0
     decel_mps2: float = 10.0
@@ -414,8 +461,11 @@ class SignalObserver:
         x0 = np.asarray(self.x0, float)
         self.next = np.searchsorted(self.pos[:-1], x0, side="right").astype(int).tolist()
         self.next_pos = [self.pos[j] for j in self.next]
-        self.armed = (np.asarray(self.v0, float) > MOVING_SPEED_MPS).tolist()
-        self.held = [-1] * n  # the stop line a member is stopped for (-1: none)
+        self.queue = list(self.queue_m) if self.queue_m is not None else [QUEUE_HEAD_M] * n
+        #: per member: (stop line, red) of its last recorded stop, and until when nothing
+        #: new can happen to it standing there (the signal's next switch)
+        self.last: list[tuple[int, float] | None] = [None] * n
+        self.until = [-math.inf] * n
         self.skip = 0  # steps in which nothing can happen (see step_s)
 
     def after_step(self, t0: float, x_prev: np.ndarray, t: float, x: np.ndarray,
@@ -424,43 +474,38 @@ class SignalObserver:
 
         One pass over the members in Python scalars (cheaper than numpy's per-call cost for
         platoons of tens; a few percent of SUMO's own per-vehicle cost for thousands),
-        which also bounds how many next steps cannot hold a crossing, a stop or a member
-        moving off again (they are skipped): from speed ``v`` a member drives at most
-        ``v T + a T^2 / 2`` in ``T``, and changes speed by at most ``a T`` up, ``b T`` down.
+        which also bounds how many next steps cannot hold a crossing or a new stop (they are
+        skipped): from speed ``v`` a member drives at most ``v T + a T^2 / 2`` in ``T`` and
+        needs at least ``(v - v_stop) / b`` to stop; a member standing at a signal it has
+        been recorded for cannot stop anew before that signal switches.
         """
         if self.skip:
             self.skip -= 1
             return
         xs, vs = x.tolist(), v.tolist()
-        next_pos, armed, held = self.next_pos, self.armed, self.held
+        next_pos, until = self.next_pos, self.until
         ahead, fastest, soon = math.inf, 0.0, math.inf
         a, b = self.accel_mps2, self.decel_mps2
         for i, xi in enumerate(xs):
             vi = vs[i]
             if xi >= next_pos[i]:
                 self._crossed(i, t0, float(x_prev[i]), t, xi, vi)
-            if vi >= MOVING_SPEED_MPS:
-                armed[i] = True
-                held[i] = -1
-                if vi > fastest:
-                    fastest = vi
-                soon = min(soon, (vi - STOP_SPEED_MPS) / b)  # until it can stop
-            else:
-                if held[i] >= 0 and vi > STOP_SPEED_MPS:
-                    held[i] = -1
-                if armed[i] and vi < STOP_SPEED_MPS:
-                    self._stopped(i, t, xi, vi)
-                if armed[i]:
-                    soon = min(soon, (vi - STOP_SPEED_MPS) / b)  # until it can stop
-                else:
-                    soon = min(soon, (MOVING_SPEED_MPS - vi) / a)  # until it moves off
-                if held[i] >= 0:
-                    soon = min(soon, (STOP_SPEED_MPS - vi) / a)
-                if vi > fastest:
-                    fastest = vi
+            if vi > fastest:
+                fastest = vi
             gap = next_pos[i] - xi
             if gap < ahead:
                 ahead = gap
+            if vi >= STOP_SPEED_MPS:
+                wait = (vi - STOP_SPEED_MPS) / b  # until it can stop
+                room = gap - self.queue[i]
+                if room > 0:  # a stop before it is within queueing room is no signal stop
+                    wait = max(wait, (-vi + math.sqrt(vi * vi + 2 * a * room)) / a)
+            else:
+                if t >= until[i]:
+                    self._stopped(i, t, xi)
+                wait = until[i] - t  # nothing new before its signal switches
+            if wait < soon:
+                soon = wait
         # time until any member can reach its next stop line: v T + a T^2 / 2 = ahead
         reach = (-fastest + math.sqrt(fastest * fastest + 2 * a * ahead)) / a \
             if math.isfinite(ahead) else math.inf
@@ -488,21 +533,27 @@ class SignalObserver:
             self.crossings.append(Crossing(tc, i, j, c, v, late))
             self.next[i] += 1
         self.next_pos[i] = self.pos[self.next[i]]
+        self.until[i] = -math.inf
 
-    def _stopped(self, i: int, t: float, x: float, v: float) -> None:
-        self.armed[i] = False
+    def _stopped(self, i: int, t: float, x: float) -> None:
+        """Member ``i`` stands still: a signal stop if its next stop line shows no green, it
+        is queued for it, and it has not been recorded for this red there yet."""
         j = self.next[i]
         if j >= len(self.lines):
+            self.until[i] = math.inf
             return
-        c, _ = self.state(j, t)
+        c, switch = self.state(j, t)
+        self.until[i] = switch + _EPS_S  # nothing changes for it before the next switch
         ahead = self.pos[j] - x
-        queued = ahead <= QUEUE_HEAD_M or (i > 0 and self.held[i - 1] == j)
-        if is_green(c) or not queued:
+        if is_green(c) or ahead > self.queue[i]:
             return
-        self.held[i] = j
+        red = self.red_since(j, t) if c in RED_STATES else switch
+        key = (j, round(red, 6) if red is not None else t)
+        if self.last[i] == key:
+            return
+        self.last[i] = key
         line = self.lines[j]
-        since = self.red_since(j, t)
-        self.stops.append(Stop(t, i, j, c, ahead, since))
+        self.stops.append(Stop(t, i, j, c, ahead, red))
         self.events.append(Event(
             t, "signal-stop", self.ids[i], line.tls,
             f"stopped {ahead:.2f} m before the stop line of signal {line.tls} "
@@ -535,7 +586,8 @@ def predict_leader(lines: Sequence[StopLine], programmes: dict[str, Programme],
 
     lead = ObeyingLeader(lines, state, profile, h, exp.platoon.stop_decel_mps2 or
                          COMFORT_DECEL_MPS2, float(exp.platoon.decel_max_mps2[0]),
-                         float(exp.platoon.accel_max_mps2[0]))
+                         float(exp.platoon.accel_max_mps2[0]),
+                         [j for j, s in enumerate(lines) if programmes[s.tls].exact])
     lag = DiscreteLag(np.array([lag_s]), h)
     x, v = float(x0), float(profile.speed(0.0))
     stops: dict[int, list[tuple[float, float]]] = {j: [] for j in range(len(lines))}
@@ -656,9 +708,8 @@ class SignalLayer:
     """The signal layer of one SUMO run: the ``obey`` leader's cap, the observer, and the
     record for ``metrics.json`` (:func:`platoon.analysis.signals.signal_section`).
 
-    The runner calls :meth:`begin_step` with every snapshot before the step,
-    :meth:`leader_command` wraps the profile's command, :meth:`after_step` sees the new
-    snapshot; nothing else runs per step.
+    :meth:`leader_command` wraps the profile's command, and the runner hands every new
+    snapshot to :meth:`after_step`; nothing else runs per step.
 
     Parameters
     ----------
@@ -680,20 +731,17 @@ class SignalLayer:
         # SUMO may brake a member it drives at its emergency deceleration (9 m/s^2 or more)
         self.observer = SignalObserver(
             self.lines, tuple(exp.platoon.ids), live.state, live.red_since, events,
-            snap.position_m, snap.speed_mps, exp.step_s,
+            snap.position_m, snap.speed_mps, queue_room(exp), exp.step_s,
             float(np.max(exp.platoon.accel_max_mps2)) + 1.0,
             max(float(np.max(exp.platoon.decel_max_mps2)), 9.0) + 1.0)
         self.leader = None
         if exp.leader.profile != "traffic" and exp.leader.signals == "obey":
             self.leader = ObeyingLeader(
                 self.lines, live.state, profile, exp.step_s, exp.platoon.stop_decel_mps2,
-                float(exp.platoon.decel_max_mps2[0]), float(exp.platoon.accel_max_mps2[0]))
+                float(exp.platoon.decel_max_mps2[0]), float(exp.platoon.accel_max_mps2[0]),
+                [j for j, s in enumerate(self.lines) if live.programmes[s.tls].exact])
         self.start = snap
         self.last = snap
-        self._snap = snap
-
-    def begin_step(self, snap: Any) -> None:
-        """The snapshot the next step starts from."""
         self._snap = snap
 
     def leader_command(self, command: Callable[[float], float]) -> Callable[[float], float]:
@@ -703,17 +751,38 @@ class SignalLayer:
             return command
 
         def capped(t: float) -> float:
+            base = command(t)
+            if lead._skip and not lead.off:  # far from any stop (ObeyingLeader.command)
+                lead._skip -= 1
+                return base
             s = self._snap
-            return lead.command(t, float(s.position_m[0]), float(s.speed_mps[0]), command(t))
+            return lead.command(t, float(s.position_m[0]), float(s.speed_mps[0]), base)
 
         return capped
 
     def after_step(self, new: Any) -> None:
-        """Crossings and stops of the step that ended in ``new``."""
+        """Crossings and stops of the step that ended in ``new`` (which the next step starts
+        from)."""
         s = self._snap
-        self.observer.after_step(s.time_s, s.position_m, new.time_s, new.position_m,
-                                 new.speed_mps)
-        self.last = new
+        self._snap = self.last = new
+        obs = self.observer
+        if obs.skip:  # nothing can have happened (SignalObserver.after_step)
+            obs.skip -= 1
+            return
+        obs.after_step(s.time_s, s.position_m, new.time_s, new.position_m, new.speed_mps)
+
+
+def queue_room(exp: Experiment) -> list[float]:
+    """Per member, how far before a stop line it may stand and be queued for it:
+    :data:`QUEUE_HEAD_M`, plus, for every member ahead, its length, the standstill gap behind
+    it (``spacing_m`` or ``standstill_m``) and :data:`QUEUE_SLACK_M`."""
+    from platoon.config import spacing_policy
+
+    gap0, _ = spacing_policy(exp)
+    lengths = np.asarray(exp.platoon.length_m, float)
+    room = np.zeros(exp.n)
+    room[1:] = np.cumsum(lengths[:-1] + gap0[1:] + QUEUE_SLACK_M)
+    return (QUEUE_HEAD_M + room).tolist()
 
 
 def start_signals(exp: Experiment, plant: Any, profile: LeaderProfile,
