@@ -18,7 +18,8 @@ leader cannot clear:
 * the cap is the braking curve of deceleration ``b`` (``platoon.stop_decel_mps2``) sampled as
   the plant realises a held acceleration: the largest next speed ``v1`` from which a stop at
   ``b`` still ends at ``s*``, ``v1^2 = 2 b (D - (v + v1) h / 2)`` with ``D = s* - x``, i.e.
-  ``v1 = (-b h + sqrt(b^2 h^2 + 8 b (D - v h / 2))) / 2``, and the command
+  ``v1 = (-b h + sqrt(b^2 h^2 + 8 b (D - v h / 2))) / 2`` (``D`` less ``v tau`` for a
+  leader with its own actuator lag ``tau``), and the command
   ``u = max(min(u_p, (v1 - v) / h), -decel_max)`` (the platoon's own limit); once
   ``v <= b h`` the next step stops (at most ``b``: the curve alone would creep on);
 * a yellow is *cleared* when the line is reached before it ends at the current speed
@@ -28,7 +29,9 @@ leader cannot clear:
   yellow;
 * at green the cap lifts; the leader then returns to its profile's speed at most at its
   ``accel_max`` (at most ``decel_max`` down), ``u = clip((v_p(t + h) - v) / h)``, and is on
-  its profile again from the step that reaches it.
+  its profile again (its command the profile's) once its speed has been the profile's to
+  :data:`TRACK_TOL_MPS` at two steps in a row (soon after the step that reaches it without a
+  lag of its own; a few more with ``leader_lag_s``, whose lag this tracking then settles).
 
 The decision reads only the leader's own state, its profile and the signal: the capped trace
 is the same for every controller behind it (the disturbance of a comparison), it is what is
@@ -71,6 +74,8 @@ YELLOW_STATES = frozenset("yY")
 STOP_SPEED_MPS = 0.1
 #: The obeying leader stops with its front this far before the stop line [m].
 STOP_MARGIN_M = 1.0
+#: The leader is back on its profile when its speed is within this of the profile's [m/s].
+TRACK_TOL_MPS = 1e-6
 #: Default comfortable deceleration of a stop at a signal [m/s^2] (at most decel_max): the
 #: deceleration traffic engineers take for the yellow interval (ITE: 3.0-3.4 m/s^2).
 COMFORT_DECEL_MPS2 = 3.0
@@ -282,12 +287,18 @@ class ObeyingLeader:
     exact : sequence of int
         Stop lines whose programme is static (their next switch is exact: a leader standing
         at such a red is held until it switches without asking again).
+    lag_s : float
+        The leader's own first-order actuator lag ``tau`` (``actuation.leader_lag_s``): its
+        deceleration builds up over about ``tau``, in which it drives ``v tau``; the braking
+        curve is taken that much before the stop point (without it a lagged leader braking
+        hard overshot the line at red).
     """
 
     def __init__(self, lines: Sequence[StopLine], state: StateFn, profile: LeaderProfile,
                  step_s: float, stop_decel_mps2: float, decel_max_mps2: float,
-                 accel_max_mps2: float, exact: Sequence[int] = ()) -> None:
+                 accel_max_mps2: float, exact: Sequence[int] = (), lag_s: float = 0.0) -> None:
         self.pos = [float(s.position_m) for s in lines]
+        self.lag = float(lag_s)  # the leader's own actuator lag: it brakes v * lag earlier
         self.exact = frozenset(exact)  # stop lines whose next switch is known exactly
         self.state = state
         self.profile = profile
@@ -300,6 +311,7 @@ class ObeyingLeader:
         self._skip = 0  # next steps in which no stop can become due (see command)
         self._held = -1  # the stop line it stands at, at rest (see command)
         self._held_until = -math.inf
+        self._close = False  # its speed was the profile's at the last step (see command)
         self._yellow: tuple[int, float] | None = None
         self._yellow_stop = False
         #: first time the cap bound, per stop line (the start of the leader's stop for it)
@@ -328,9 +340,14 @@ class ObeyingLeader:
             self._skip = self._far(x, v, pos[self.next])
         back = False
         if self.off:
-            want = (self.profile.speed(t + self.h) - v) / self.h
-            base = min(max(want, -self.decel), self.accel)
-            back = base == want
+            # back on its profile once its speed is the profile's (with a lag of its own
+            # the leader needs a few steps of this tracking to settle there)
+            close = abs(v - self.profile.speed(t)) <= TRACK_TOL_MPS
+            back = close and self._close  # two steps in a row: the lag has settled too
+            self._close = close
+            if not back:
+                want = (self.profile.speed(t + self.h) - v) / self.h
+                base = min(max(want, -self.decel), self.accel)
         if self.next < len(pos):
             cap = self._cap(t, x, v, pos[self.next])
             if cap < base:
@@ -358,7 +375,7 @@ class ObeyingLeader:
         for k in (MAX_SKIP_STEPS, 10, 5, 2):
             vk = v + a * (k + 1) * h
             if line - x - (v * k * h + a * (k * h) ** 2 / 2) > \
-                    STOP_MARGIN_M + vk * h + vk * vk / (2 * b) + 0.5:
+                    STOP_MARGIN_M + vk * (h + self.lag) + vk * vk / (2 * b) + 0.5:
                 return k
         return 0
 
@@ -368,7 +385,7 @@ class ObeyingLeader:
         h, b = self.h, self.b
         ahead = line - x
         v1 = v + self.accel * h
-        if ahead > STOP_MARGIN_M + v1 * h + v1 * v1 / (2 * b) + 0.5:
+        if ahead > STOP_MARGIN_M + v1 * (h + self.lag) + v1 * v1 / (2 * b) + 0.5:
             return math.inf  # not even a full step at accel_max could make the stop binding
         c, t_switch = self.state(self.next, t)
         if c in YELLOW_STATES:
@@ -376,12 +393,13 @@ class ObeyingLeader:
             if self._yellow != key:  # decide once per yellow
                 self._yellow = key
                 clears = ahead <= v * max(t_switch - t, 0.0)
-                self._yellow_stop = not clears and v * v <= 2 * self.decel * ahead
+                self._yellow_stop = not clears and \
+                    v * v <= 2 * self.decel * (ahead - v * self.lag)
             if not self._yellow_stop:
                 return math.inf
         elif c not in RED_STATES:
             return math.inf
-        rest = max(line - STOP_MARGIN_M - x - v * h / 2, 0.0)
+        rest = max(line - STOP_MARGIN_M - x - v * h / 2 - v * self.lag, 0.0)
         nxt = (-b * h + math.sqrt(b * b * h * h + 8 * b * rest)) / 2
         if v <= b * h and nxt <= v:
             nxt = 0.0  # the stop's last step, at most b (the curve would creep on)
@@ -587,7 +605,7 @@ def predict_leader(lines: Sequence[StopLine], programmes: dict[str, Programme],
     lead = ObeyingLeader(lines, state, profile, h, exp.platoon.stop_decel_mps2 or
                          COMFORT_DECEL_MPS2, float(exp.platoon.decel_max_mps2[0]),
                          float(exp.platoon.accel_max_mps2[0]),
-                         [j for j, s in enumerate(lines) if programmes[s.tls].exact])
+                         [j for j, s in enumerate(lines) if programmes[s.tls].exact], lag_s)
     lag = DiscreteLag(np.array([lag_s]), h)
     x, v = float(x0), float(profile.speed(0.0))
     stops: dict[int, list[tuple[float, float]]] = {j: [] for j in range(len(lines))}
@@ -739,7 +757,8 @@ class SignalLayer:
             self.leader = ObeyingLeader(
                 self.lines, live.state, profile, exp.step_s, exp.platoon.stop_decel_mps2,
                 float(exp.platoon.decel_max_mps2[0]), float(exp.platoon.accel_max_mps2[0]),
-                [j for j, s in enumerate(self.lines) if live.programmes[s.tls].exact])
+                [j for j, s in enumerate(self.lines) if live.programmes[s.tls].exact],
+                float(exp.actuation.leader_lag_s))
         self.start = snap
         self.last = snap
         self._snap = snap

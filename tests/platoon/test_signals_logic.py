@@ -71,16 +71,43 @@ class Integrator:
         self.v = v1
 
 
-def drive(lead: ObeyingLeader, profile, x0: float, h: float, steps: int, lo=-6.0, hi=2.5):
+def drive(lead: ObeyingLeader, profile, x0: float, h: float, steps: int, lo=-6.0, hi=2.5,
+          lag_s: float = 0.0):
+    """The leader on the sampled plant, with the plant's discrete lag when ``lag_s``."""
+    from platoon.plant import DiscreteLag
+
     car = Integrator(x0, profile.speed(0.0), h)
+    lag = DiscreteLag(np.array([lag_s]), h)
     rows = []
     for k in range(steps):
         t = k * h
         base = (profile.speed(t + h) - profile.speed(t)) / h
         u = min(max(lead.command(t, car.x, car.v, base), lo), hi)
+        a = float(lag(np.array([u]))[0])
+        if car.v + a * h < 0:  # the car stops (the plant's rule), the lag goes on from there
+            lag.a[:] = a = -car.v / h
         rows.append((t, car.x, car.v, u))
-        car.step(u)
+        car.step(a)
     return np.array(rows)
+
+
+@pytest.mark.parametrize("b", [3.0, 4.5])
+@pytest.mark.parametrize("lag", [0.2, 0.5, 1.0])
+def test_a_leader_with_its_own_lag_still_stops_before_the_line(b, lag):
+    """Its deceleration builds up over its lag: the braking curve is taken v tau early, so
+    it stops before the line (it overshot it at red, 0.9 m/s, at tau = 0.5 s, b = 4.5) and
+    returns to its profile's speed at green."""
+    h, line = 0.05, 300.0
+    prof = _profile(12.0)
+    lead = ObeyingLeader([StopLine(line, "J", 0)], red_until(60.0), prof, h, b, 6.0, 2.5,
+                         lag_s=lag)
+    rows = drive(lead, prof, 0.0, h, 2400, lag_s=lag)
+    t, x, v, _ = rows.T
+    red = t <= 60.0
+    assert x[red].max() < line
+    stopped = red & (v < 0.1)
+    assert stopped.any() and x[stopped].min() >= line - 5.0
+    assert v[-1] == pytest.approx(12.0, abs=1e-4)  # settled back on its profile
 
 
 def _profile(speed=12.0, **leader):

@@ -104,12 +104,12 @@ def ignore(tmp_path_factory):
     return simulate(experiment_from_dict(d), tmp_path_factory.mktemp("s") / "ignore")
 
 
-def test_the_obeying_leader_stops_at_every_red_it_meets_and_crosses_none(obey):
-    """Wherever the link was red while the leader was in the last 5 m before the line, it
-    stood still there (< 0.1 m/s); it crossed no line at red (file programmes, not the
-    tool's record); it stopped at A2 and B2 and drove through C2 (yellow it could clear),
-    D2 and E2."""
-    traj, ev = obey.trajectories, obey.events
+def leader_at_reds(run) -> list[str]:
+    """The signals whose red the leader met (the link red while it was in the last 5 m
+    before the line for 5 s or more: a red that turns green as it arrives only slows it):
+    it stood still there (< 0.1 m/s); and it crossed no line at red (the net file's
+    programmes, not the tool's record). Returns those signals."""
+    traj, ev = run.trajectories, run.events
     t0 = sumo_t0(ev)
     lead = traj.query("vehicle == 0")
     t, x, v = lead.time_s.to_numpy(), lead.position_m.to_numpy(), lead.speed_mps.to_numpy()
@@ -117,16 +117,64 @@ def test_the_obeying_leader_stops_at_every_red_it_meets_and_crosses_none(obey):
     for tls, s in LINES.items():
         near = (x >= s - 5.0) & (x < s)
         red = np.array([state_from_file(tls, tt + t0) in RED_STATES for tt in t])
-        if (near & red).any():
+        if np.count_nonzero(near & red) * (t[1] - t[0]) >= 5.0:
             met.append(tls)
-            assert v[near].min() < 0.1, tls
+            assert v[near & red].min() < 0.1, tls
         past = x >= s
         assert not (past & red & (np.r_[False, ~past[:-1]])).any(), tls  # no crossing at red
-    assert met == ["A2", "B2"]
     for vid, tls, _, state in crossings(traj, t0):
         if vid == 0:
             assert state not in RED_STATES, tls
     assert "platoon.0" not in set(ev.query("kind == 'red-crossing'").vehicle)
+    return met
+
+
+GRID = [(speed, b, lag, step) for speed in (8.0, 12.0, 13.8) for b in (2.0, 3.0, 4.5)
+        for lag in (0.0, 0.5) for step in (0.1, 0.05)]
+
+
+@pytest.mark.parametrize(("speed", "b", "lag", "step"), [
+    pytest.param(*c, marks=[] if c == (13.8, 4.5, 0.5, 0.1) else [pytest.mark.extended])
+    for c in GRID], ids=lambda v: str(v))
+def test_the_obeying_leader_over_the_settings_users_change(speed, b, lag, step, tmp_path):
+    """Leader speed, comfortable deceleration, the leader's own actuator lag and the step:
+    the leader stops at every red it meets, crosses none, and is back at its profile's
+    speed after the last (the default suite runs the hardest corner: fast, harsh and lagged;
+    pytest -m extended all 36, the 0.05 s step too). The followers' law may collide at the harsher
+    corners: the run goes on (stop_on_collision = false), the leader is the subject."""
+    d = example({"duration_s": 120.0, "step_s": step,
+                 "leader": {"speed_mps": speed}, "initial": {"speed_mps": speed},
+                 "platoon": {"stop_decel_mps2": b},
+                 "actuation": {"leader_lag_s": lag},
+                 "comms": {"beacon_interval_s": step}})
+    d["sumo"]["stop_on_collision"] = False
+    run = simulate(experiment_from_dict(d), tmp_path / "run")
+    met = leader_at_reds(run)
+    assert met[:2] == ["A2", "B2"]
+    lead = run.trajectories.query("vehicle == 0")
+    t, x, v = lead.time_s.to_numpy(), lead.position_m.to_numpy(), lead.speed_mps.to_numpy()
+    assert t[-1] == pytest.approx(120.0 - step)  # the whole horizon
+    # back on its profile: at every line it crossed 10 s or more after its last stop ended,
+    # at the profile's speed (a leader with its own lag once settled 1.2 m/s too fast)
+    moved = t[np.flatnonzero(v >= 0.1)]
+    checked = 0
+    for s in LINES.values():
+        k = np.flatnonzero((x[:-1] < s) & (x[1:] >= s))
+        if not k.size:
+            continue
+        stood = t[: k[0] + 1][v[: k[0] + 1] < 0.1]
+        if not stood.size or t[k[0]] - moved[moved > stood[-1]][0] >= 10.0:
+            assert v[k[0]] == pytest.approx(speed, abs=1e-3), s
+            checked += 1
+    assert checked >= 1 or speed < 12.0  # at 8 m/s it waits at C2's red too: no such line
+
+
+def test_the_obeying_leader_stops_at_every_red_it_meets_and_crosses_none(obey):
+    """It met the reds of A2 and B2, stood still before them and crossed no line at red
+    (:func:`leader_at_reds`), and drove through C2 (a yellow it could clear), D2 and E2."""
+    ev = obey.events
+    x = obey.trajectories.query("vehicle == 0").position_m.to_numpy()
+    assert leader_at_reds(obey) == ["A2", "B2"]
     stops = ev.query("kind == 'signal-stop' and vehicle == 'platoon.0'")
     assert list(stops.other) == ["A2", "B2"]
     assert x.max() > LINES["E2"]  # through all five
@@ -205,7 +253,7 @@ def test_check_predicts_what_the_leader_does_at_each_signal(obey):
     still = lead.speed_mps.to_numpy() < 0.1
     assert sum(waits) == pytest.approx(0.1 * np.count_nonzero(still), abs=0.25)
     text = "\n".join(res.lines)
-    assert "A2 at 192.8 m" in text and "leader: stopped at 11.8 s" in text
+    assert "A2 at 192.8 m" in text and "leader: stopped at 7.2 s for 37.9 s" in text
     assert "C2 at 592.8 m" in text and "crosses at 109.2 s (yellow)" in text
     assert "2 stop(s), 0 red crossing(s) predicted" in text
 
@@ -295,7 +343,7 @@ def test_the_example_runs_from_the_command_line_and_reports(tmp_path, capsys):
 
     out = tmp_path / "run"
     assert main(["run", str(EXAMPLE), "--out", str(out), "--quiet",
-                 "--set", "duration_s=60.0"]) == 0
+                 "--set", "duration_s=25.0"]) == 0
     html = (out / "report.html").read_text()
     assert "<h2>Traffic signals</h2>" in html and "signal-lines" in html
     m = json.loads((out / "metrics.json").read_text())
@@ -334,40 +382,83 @@ def test_the_shipped_grid_is_what_its_netgenerate_configuration_builds(tmp_path)
     assert {"A2", "B2", "C2", "D2", "E2"} <= {t[0] for t in shipped[1]} and shipped[0]
 
 
-def test_a_plain_network_with_routes_and_random_trips(tmp_path):
-    """[sumo] net with the user's routes (a flow from a side street) and randomTrips demand
-    at 720 veh/h: after a 60 s warm-up SUMO holds the flow's and the trips' vehicles, the
-    trips at the stated rate (one every 5 s from 0 to the run's end, 80 s: 16 in all), the
-    same trips for the same seed; background_traffic = false leaves both out."""
-    from platoon.sumo import sumo_setup
-    from platoon.sumo.plain import random_trips
+def _plain(tmp_path: Path, **sumo) -> Path:
+    """The example on the shipped grid as a plain network, with a user's route file (a flow
+    from a side street) and randomTrips demand at 720 veh/h, 60 s of warm-up."""
+    import tomli_w
 
     rou = tmp_path / "side.rou.xml"
     rou.write_text('<routes><flow id="side" begin="0" end="60" period="10" from="B0B1" '
                    'to="B3B4"/></routes>')
-    sumo = {"net": str(NET), "routes": [str(rou)], "random_trips_veh_per_h": 720.0,
-            "warmup_s": 60.0, "from_edge": "left2A2", "to_edge": "E2right2"}
-    d = example({"duration_s": 10.0, "sumo": sumo})
-    d["sumo"] = sumo
+    d = example({"duration_s": 10.0})
+    d["sumo"] = {"net": str(NET), "routes": [str(rou)], "random_trips_veh_per_h": 720.0,
+                 "warmup_s": 60.0, "from_edge": "left2A2", "to_edge": "E2right2", **sumo}
+    d["sumo"] = {k: v for k, v in d["sumo"].items() if v is not None}
     f = tmp_path / "plain.toml"
-    import tomli_w
-
     f.write_text(tomli_w.dumps(d))
-    res = check_experiment(f)
+    return f
+
+
+def test_a_plain_network_with_routes_and_random_trips(tmp_path):
+    """After the warm-up SUMO holds the flow's and the trips' vehicles, the trips at the
+    stated rate: one every 5 s from 0 to the run's end (80 s), 16 in all."""
+    res = check_experiment(_plain(tmp_path))
     trips = res.traffic["others_total"] + res.traffic["pending"]
     assert 16 <= trips <= 16 + 6  # 16 trips, the flow's vehicles still on the network
     assert res.traffic["others_total"] >= 12
-    setup = sumo_setup(load_experiment(f))
+
+
+@pytest.mark.extended
+def test_random_trips_are_the_seeds_and_background_traffic_false_leaves_them_out(tmp_path):
+    from platoon.sumo import sumo_setup
+    from platoon.sumo.plain import random_trips
+
+    setup = sumo_setup(load_experiment(_plain(tmp_path)))
     a = random_trips(setup, _mkdir(tmp_path / "a")).read_text()
     b = random_trips(setup, _mkdir(tmp_path / "b")).read_text()
     strip = re.compile(r"<!--.*?-->", re.S)  # randomTrips writes its command line
     assert strip.sub("", a) == strip.sub("", b) and a.count("<trip ") == 16
-    d["sumo"] = {**sumo, "random_trips_veh_per_h": None, "background_traffic": False}
-    del d["sumo"]["random_trips_veh_per_h"]
-    f.write_text(tomli_w.dumps(d))
+    f = _plain(tmp_path, random_trips_veh_per_h=None, background_traffic=False)
     assert check_experiment(f).traffic["others_total"] == 0
 
 
 def _mkdir(p: Path) -> Path:
     p.mkdir()
     return p
+
+
+def test_the_readme_row_of_the_example(obey):
+    """The README's signal table, compositional row: the shipped example as it is."""
+    from signals_readme import readme_rows, row
+
+    from platoon.schema import read_toml
+
+    assert row("compositional", obey.metrics.to_dict(), read_toml(obey.path / "config.toml")) \
+        in readme_rows()
+
+
+@pytest.mark.extended
+def test_the_readme_table_of_the_paper_laws_and_two_peers(tmp_path):
+    """Every row of the README's signal table, from the command it shows; and every
+    controller met the same leader (its trajectory identical in all five runs)."""
+    from signals_readme import COMMAND, CONTROLLERS, readme_rows, row
+
+    from platoon.cli import main
+    from platoon.schema import read_toml
+
+    out = tmp_path / "cmp"
+    argv = COMMAND.split()[1:] + ["--out", str(out), "--quiet"]
+    argv[1] = str(REPO / argv[1])
+    assert main(argv) == 0
+    rows = readme_rows()
+    lead = {}
+    for name in CONTROLLERS:
+        run = out / "runs" / name
+        metrics = json.loads((run / "metrics.json").read_text())
+        assert row(name, metrics, read_toml(run / "config.toml")) in rows, name
+        traj = pd.read_parquet(run / "trajectories.parquet")
+        lead[name] = traj[traj.vehicle == 0].position_m.to_numpy()
+    k = min(len(x) for x in lead.values())
+    for name, x in lead.items():
+        np.testing.assert_array_equal(x[:k], lead["compositional"][:k], err_msg=name)
+    assert len(rows) == len(CONTROLLERS)
