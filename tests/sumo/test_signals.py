@@ -198,7 +198,20 @@ def test_every_red_crossing_is_an_event_as_a_unit_and_with_ignore(obey, ignore):
         sig = run.metrics.signals
         assert sig["red_crossings"] == len(recorded)
         late = [float(re.match(r"([0-9.]+) s into red", d).group(1)) for d in ev.detail]
-        assert all(0 <= s <= 48.0 for s in late)
+        # independently: the crossing instant interpolated from the log, less the time the
+        # file's programme last switched to red (walked back 0.01 s at a time)
+        for vid, tls, secs in zip(ev.vehicle, ev.other, late, strict=True):
+            g = run.trajectories.query(f"vehicle == {int(vid.split('.')[1])}")
+            tt, xx = g.time_s.to_numpy(), g.position_m.to_numpy()
+            k = int(np.flatnonzero((xx[:-1] < LINES[tls]) & (xx[1:] >= LINES[tls]))[0])
+            assert tt[k + 1] == pytest.approx(ev.time_s[(ev.vehicle == vid)
+                                                        & (ev.other == tls)].iloc[0])
+            tc = tt[k] + (LINES[tls] - xx[k]) / (xx[k + 1] - xx[k]) * (tt[k + 1] - tt[k])
+            back = tt[k + 1]
+            while state_from_file(tls, back - 0.01 + t0) in RED_STATES:
+                back -= 0.01
+            # the red switched in at s with back - 0.01 <= s < back: it shows from s on
+            assert secs == pytest.approx(tc - back + 0.005, abs=0.011), (vid, tls)
         assert sig["max_seconds_into_red"] == pytest.approx(max(late), abs=0.01)
     # in the example the leader clears C2's yellow; three followers cross C2 at red, the
     # latest 3.5 s into it
