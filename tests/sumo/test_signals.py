@@ -245,6 +245,12 @@ def test_time_lost_and_the_stop_waves(obey):
                                                            abs=1e-12)
         braking = lead[(lead.time_s >= w["start_s"]) & (lead.time_s < w["first_stop_s"])]
         assert (braking.accel_mps2 < -0.05).all()
+        # it ends when the last member has crossed that stop line (from the log)
+        s = LINES[w["tls"]]
+        last = traj.query("vehicle == 5")
+        k = np.flatnonzero((last.position_m.to_numpy()[:-1] < s)
+                           & (last.position_m.to_numpy()[1:] >= s))[0]
+        assert last.time_s.iloc[k] <= w["end_s"] <= last.time_s.iloc[k + 1]
     json.dumps(obey.metrics.to_dict(), allow_nan=False)  # strict JSON
 
 
@@ -271,6 +277,18 @@ def test_check_predicts_what_the_leader_does_at_each_signal(obey):
     assert "2 stop(s), 0 red crossing(s) predicted" in text
 
 
+def test_check_predicts_where_an_ignoring_leader_crosses_at_red(ignore):
+    """With ``ignore`` the leader drives its profile through: check's crossing times and
+    red crossings are the run's."""
+    res = check_experiment(EXAMPLE, {"leader": {"signals": "ignore"}})
+    pred = res.signal_prediction
+    t0 = sumo_t0(ignore.events)
+    run = [(tls, t, st) for v, tls, t, st in crossings(ignore.trajectories, t0) if v == 0]
+    for j, (tls, t, _) in enumerate(run):
+        assert pred["crossings"][j] == pytest.approx(t, abs=0.1), tls
+    assert pred["red_crossings"] == sum(st in RED_STATES for _, _, st in run) == 3
+
+
 def test_the_programmes_read_from_libsumo_match_sumo_every_step_and_the_file(tmp_path):
     """The programmes anchored at control start (phase, start; from getNextSwitch) give the
     state libsumo shows at every step of 200 s on every link, and the network file's
@@ -291,6 +309,20 @@ def test_the_programmes_read_from_libsumo_match_sumo_every_step_and_the_file(tmp
         assert nxt[0] == "A2" and nxt[1] == LINK
         assert snap.position_m[0] + nxt[2] == pytest.approx(LINES["A2"], abs=1e-6)
         t0 = float(libsumo.simulation.getTime())
+        # a link red since before control start by the programme's offset (C2's link 0:
+        # red through phase 2, which began at SUMO time -23 by the 22 s offset; SUMO's
+        # getSpentDuration says 0.1 s here): when it turned red, by libsumo and by the file
+        from platoon.signals import StopLine
+        from platoon.sumo.signals import LiveSignals
+
+        c2 = LiveSignals([StopLine(0.0, "C2", 0)], t0)
+        since = c2.red_since(0, 0.0)
+        assert since == pytest.approx(c2.programmes["C2"].red_since(0, 0.0))
+        back = t0
+        while state_from_file("C2", back - 0.01, link=0) in RED_STATES:
+            back -= 0.01
+        assert since + t0 == pytest.approx(back, abs=0.011)
+        assert since < -20.0
         bad = 0
         for _ in range(2000):
             libsumo.simulationStep()
