@@ -903,7 +903,7 @@ def summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
     ss = metrics["string_stability"]
     g = ss["growth"]
     sa, co, en = metrics["safety"], metrics["comfort"], metrics["energy"]
-    return {
+    row = {
         "protocol": metrics.get("protocol"), "topology": metrics.get("topology"),
         "status": metrics.get("status"),
         "head_to_tail_l2": ss["head_to_tail_ratio_l2"],
@@ -917,3 +917,8 @@ def summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
         "saturated_time_share": co["saturated_time_share"], "rms_jerk_mps3": co["rms_jerk_mps3"],
         "fuel_total_mg": en["fuel_total_mg"], "co2_total_mg": en["co2_total_mg"],
     }
+    sig = metrics.get("signals")
+    if sig and "stops" in sig:  # a route with traffic signals (platoon.analysis.signals)
+        row.update(signal_stops=sig["stops"], red_crossings=sig["red_crossings"],
+                   splits=sig["splits"])
+    return row

@@ -396,6 +396,11 @@ def test_the_example_runs_from_the_command_line_and_reports(tmp_path, capsys):
     from platoon.analysis.metrics import Metrics
 
     assert Metrics.from_dict(m).to_dict() == m  # the record round-trips
+    from platoon.analysis.metrics import summary_row  # the comparison table's columns
+
+    row = summary_row(m)
+    assert (row["signal_stops"], row["red_crossings"], row["splits"]) == (
+        m["signals"]["stops"], m["signals"]["red_crossings"], 0)
     assert load_experiment(out / "config.toml").leader.signals == "obey"
 
 
