@@ -24,7 +24,7 @@ leader cannot clear:
   ``v <= b h`` the next step stops (at most ``b``: the curve alone would creep on);
 * a yellow is *cleared* when the line is reached before it ends at the current speed
   (``s - x <= v (t_switch - t)``); one that cannot be cleared is stopped for when the stop
-  needs at most ``decel_max`` (``v^2 <= 2 decel_max (s - x)``), else the leader drives on
+  needs at most ``decel_max`` (``v^2 <= 2 decel_max (s - x - v tau)``), else the leader drives on
   (and a red crossing, if it comes to that, is recorded).  The decision is taken once per
   yellow;
 * at green the cap lifts; the leader then returns to its profile's speed at most at its

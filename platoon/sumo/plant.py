@@ -123,7 +123,7 @@ from platoon.sumo.setup import (
 )
 
 if TYPE_CHECKING:
-    pass
+    from platoon.sumo.signals import LiveSignals
 
 __all__ = [
     "COLLISION_ACTIONS",
@@ -822,7 +822,7 @@ class SumoPlant(Plant):
         self._override = over
         self._override_any = bool(over.any())
 
-    def signals(self):
+    def signals(self) -> LiveSignals | None:
         """The route's traffic signals in this simulation (:class:`platoon.sumo.signals.
         LiveSignals`), or None when the route has none; after :meth:`start`."""
         if not self.road.stop_lines:

@@ -41,6 +41,17 @@ def row(name: str, metrics: dict, config: dict) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
+#: The first line of the table's header.
+HEADER = "| controller | spacing | status | signal stops | red crossings |"
+
+
 def readme_rows() -> list[str]:
-    return [ln.strip() for ln in README.read_text().splitlines()
-            if ln.startswith("| ") and ln.split("|")[1].strip() in CONTROLLERS]
+    """The rows of the README's signal table (the lines after its header, to a blank)."""
+    lines = README.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith(HEADER))
+    rows = []
+    for ln in lines[k + 2:]:
+        if not ln.startswith("| "):
+            break
+        rows.append(ln.strip())
+    return rows
