@@ -41,6 +41,7 @@ from platoon.energy import energy_meter, traction_limit
 from platoon.errors import InputError
 from platoon.ideal import IdealPlant
 from platoon.leader import LeaderProfile, leader_profile
+from platoon.maneuvers import MEMBERSHIP_COLUMNS, Timeline, expand
 from platoon.plant import Event, Plant
 from platoon.signals import ideal_note, start_signals
 
@@ -129,6 +130,7 @@ def simulate(
     hook=None,
     report: bool | None = None,
     record: bool = True,
+    law_hook=None,
 ) -> RunResult:
     """Run ``exp`` and write ``out_dir`` (created; existing run files are replaced atomically).
 
@@ -136,14 +138,20 @@ def simulate(
     faults). ``report``: write ``report.html`` (default: as ``[output] report`` says;
     ``platoon compare`` passes False and has the report drawn beside its next run).
     ``record=False`` skips the run record (no ``metrics.json``, no report; ``metrics`` is
-    None): for benchmarks that time the step alone.
+    None): for benchmarks that time the step alone.  ``law_hook(t, protocol)``, when given,
+    is called every step just before the law is evaluated (tests read the graph it acts on).
     """
     out_dir = Path(out_dir)
+    file_exp = exp  # what config.toml records; the run's vehicles include the joiners
+    exp = expand(exp)
     leader = leader_profile(exp)
     if (note := ideal_note(exp)) is not None:
         print(f"platoon: note: {file}: {note}", file=sys.stderr)
     protocol = build_protocol(exp, leader, file)
     plant = make_plant(exp, file, out_dir)  # validates the SUMO setup before anything is written
+    timeline = Timeline(exp, plant.events) if exp.maneuvers else None
+    if timeline is not None:
+        plant.set_predecessors(timeline.pred)
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     n = exp.n
@@ -179,13 +187,15 @@ def simulate(
                 if created:  # refused at start (e.g. SUMO's own checks): leave nothing behind
                     shutil.rmtree(out_dir, ignore_errors=True)
                 raise
-            rd.write_toml(out_dir / rd.CONFIG, to_dict(exp))
+            rd.write_toml(out_dir / rd.CONFIG, to_dict(file_exp))
             signals = start_signals(exp, plant, leader, snap)  # None: no signals on the route
             if signals is not None:
                 lead_cmd = signals.leader_command(lead_cmd)
             meter = energy_meter(exp, getattr(plant, "traction", None))  # vehicle classes
             logged = tuple(snap.extra) if meter is None else \
                 (*(c for c in snap.extra if c not in meter.consumes), *meter.columns)
+            if timeline is not None:  # the membership each row was controlled with
+                logged += tuple(c for c in MEMBERSHIP_COLUMNS if c not in logged)
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
                                          extra=logged, headway_s=headway)
             raw = np.zeros(n)
@@ -209,18 +219,23 @@ def simulate(
                 else:
                     a = protocol.accel(t, x, v, link=lk)
                 u0 = lead_cmd(t)
+                head = 0
+                if timeline is not None:  # vehicles outside the laws: their own commands
+                    mask, own = timeline.commands(x, v, *radar)
+                    a = np.where(mask, own, a)
+                    head = timeline.head  # a front join hands the profile to the joiner
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
                     # flags it saturated when outside [lo, hi])
                     first[0] = False
                     first[1] = False
                     raw[...] = a
-                    raw[0] = u0
+                    raw[head] = u0
                     if link is not None:
                         link.end_evaluation()
                 u = np.maximum(a, lo)
                 np.minimum(u, hi, out=u)
-                u[0] = u0
+                u[head] = u0
                 if sent is not None and not first[1]:
                     first[1] = True
                     np.copyto(sent, u)  # the command each vehicle's packets carry
@@ -235,6 +250,13 @@ def simulate(
                 t = snap.time_s
                 step_start[0] = t
                 x_meas, v_meas = snap.position_m, snap.speed_mps
+                if timeline is not None:
+                    snap = _membership_step(timeline, t, snap, plant, protocol, link, cut_ins,
+                                            exp, file)
+                    radar = (snap.extra["radar_gap_m"], snap.extra["radar_speed_mps"],
+                             snap.extra["sumo_leader"])
+                if law_hook is not None:
+                    law_hook(t, protocol)
                 if cut_ins is not None:
                     cut_ins.update(snap.extra)
                 if noisy:
@@ -261,7 +283,8 @@ def simulate(
                 if new is None:
                     status = plant.status
                     break
-                if (diverged := _diverged(t, new, raw, spacing, plant, exp)) is not None:
+                if (diverged := _diverged(t, new, raw, spacing, plant, exp,
+                                          timeline)) is not None:
                     status = "diverged"
                     break
                 snap = new
@@ -297,6 +320,11 @@ def simulate(
         metrics = metrics.with_run(energy=meter.section(metrics.energy))
     metrics = metrics.with_run(
         outcome=run_outcome(metrics, exp, pd.read_csv(out_dir / rd.EVENTS)))
+    if timeline is not None:
+        from platoon.analysis.maneuvers import maneuver_metrics
+
+        metrics = metrics.with_run(maneuvers=maneuver_metrics(
+            timeline.record(float(snap.time_s)), out_dir / rd.TRAJECTORIES, exp))
     rd.write_json(out_dir / rd.METRICS, metrics.to_dict())
     if exp.output.report if report is None else report:
         _report(out_dir)
@@ -304,14 +332,58 @@ def simulate(
 
 
 def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
-              exp: Experiment):
+              exp: Experiment, timeline: Timeline | None = None):
     """The divergence of the step that started at ``t`` (recorded as an event), or None."""
     law = None if exp.controller.protocol in NATIVE_PROTOCOLS else raw  # SUMO's: NaN
-    found = divergence(t, new.position_m, new.speed_mps, law, new.gap_m - spacing)
+    x, v = new.position_m, new.speed_mps
+    if timeline is not None:  # only the laws' commands; vehicles gone at an exit are no sign
+        law = np.where(timeline.in_law, raw, 0.0)
+        x, v = np.nan_to_num(x), np.nan_to_num(v)
+    found = divergence(t, x, v, law, new.gap_m - spacing)
     if found is not None:
         who = exp.platoon.ids[found.vehicle]
         plant.events.append(Event(float(t), "diverged", who, "", found.reason))
     return found
+
+
+def _membership_step(timeline: Timeline, t: float, snap, plant, protocol, link, cut_ins,
+                     exp: Experiment, file: str):
+    """The manoeuvres of one step: advance the timeline, rewire the law, the link and the
+    cut-in bookkeeping when the membership changed, move the offsets of gaps that open or
+    close; the snapshot returned carries the membership it was controlled with (gaps to
+    the current predecessors, ``platoon_id``, ``member_index``, ``desired_gap_m``)."""
+    from platoon.control import rewire
+
+    moved = timeline.ramp(exp.step_s)  # before the step: a new edge starts from its gap
+    timeline.step(t, snap, plant)
+    if timeline.changed or moved:
+        offsets = timeline.offsets()
+        if timeline.changed:
+            timeline.changed = False
+            timeline.graphs += rewire(protocol, exp, timeline.membership, offsets, file)
+            plant.set_predecessors(timeline.pred)
+            if link is not None:
+                link.set_predecessors(timeline.pred)
+            if cut_ins is not None:
+                cut_ins.set_membership(timeline.pred, timeline.membership.order,
+                                       timeline.gap_ref)
+        else:
+            protocol.offsets = offsets
+        if link is not None:
+            link.offsets = offsets
+        if cut_ins is not None:
+            cut_ins.spacing = timeline.gap_ref
+    x = snap.position_m
+    pred = timeline.pred
+    gap = np.full(exp.n, np.nan)
+    f = pred >= 0
+    gap[f] = x[pred[f]] - x[f] - np.asarray(exp.platoon.length_m, float)[pred[f]]
+    extra = dict(snap.extra)
+    extra["platoon_id"] = timeline.platoon_id.astype(float)
+    extra["member_index"] = timeline.member_index.astype(float)
+    extra["predecessor"] = pred.astype(float)
+    extra["desired_gap_m"] = timeline.desired_gap(snap.speed_mps)
+    return dataclasses.replace(snap, gap_m=gap, extra=extra)
 
 
 def _metrics(out_dir: Path, exp: Experiment) -> Metrics:

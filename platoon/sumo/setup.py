@@ -267,6 +267,10 @@ class SumoSetup:
     additional_files: tuple[Path, ...] = ()
     random_trips_veh_per_h: float = 0.0
     random_trips_end_s: float = 0.0
+    #: per member: its departure lane (None: the route's) and its own extra vType
+    #: attributes (the joiners of manoeuvres, :mod:`platoon.maneuvers`)
+    depart_lanes: tuple[int | None, ...] | None = None
+    member_vtypes: tuple[dict | None, ...] | None = None
     traction: object | None = None
     read_grade: bool = False
     sumo_energy: bool = False
@@ -380,7 +384,10 @@ class SumoSetup:
                 f"{x.tolist()!r}: every member must start on the route (position >= 0): the "
                 "platoon is longer than the road before its leader; start the leader further "
                 "along the route", field="initial_positions_m")
-        if n > 1 and np.any(x[:-1] - x[1:] < lengths[:-1]):
+        own = np.array([lane is None for lane in self.depart_lanes], dtype=bool) \
+            if self.depart_lanes else np.ones(n, dtype=bool)  # joiners start in their lanes
+        xo, lo = x[own], lengths[own]
+        if xo.size > 1 and np.any(xo[:-1] - xo[1:] < lo[:-1]):
             raise InputError(f"{x.tolist()!r}: must decrease from the leader with x[i-1] - x[i]"
                              " >= length[i-1] (no overlap)", field="initial_positions_m")
         args = tuple(str(a) for a in self.extra_args)
@@ -574,6 +581,7 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             extra_args=tuple(s.extra_args),
             scenario_file=scenario_file,
             **plain,
+            **_joiners(exp),
             **vehicle_settings(exp),
         )
     except InputError as exc:
@@ -581,6 +589,15 @@ def sumo_setup(exp: Experiment, file: str = "<experiment>", out_dir: Path | None
             field = f"sumo ({exc.field})" if exc.field else "sumo"
             raise exc.readdressed(file=file, field=field) from None
         raise
+
+
+def _joiners(exp: Experiment) -> dict:
+    """The departure lanes and vTypes of the joiners of manoeuvres (none: empty)."""
+    from platoon.maneuvers import joiner_lanes, joiner_vtypes, members_of
+
+    if not exp.joiners or members_of(exp) == exp.n:  # none, or the platoon alone (checks)
+        return {}
+    return {"depart_lanes": joiner_lanes(exp), "member_vtypes": joiner_vtypes(exp)}
 
 
 #: The CC model caps a vehicle's speed at its cruise speed ``ccds`` (default 14 m/s) even when
