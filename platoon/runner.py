@@ -149,7 +149,8 @@ def simulate(
         print(f"platoon: note: {file}: {note}", file=sys.stderr)
     protocol = build_protocol(exp, leader, file)
     plant = make_plant(exp, file, out_dir)  # validates the SUMO setup before anything is written
-    timeline = Timeline(exp, plant.events) if exp.maneuvers else None
+    split = exp.plant == "sumo" and exp.platoon.at_signal == "split"  # at signals (issue 26)
+    timeline = Timeline(exp, plant.events) if exp.maneuvers or split else None
     if timeline is not None:
         plant.set_predecessors(timeline.pred)
     created = not out_dir.exists()
@@ -175,7 +176,7 @@ def simulate(
     every = exp.output.log_every
     started = time.perf_counter()
     logger = None
-    signals = None
+    signals = splitter = None
     meter = None
     status = "ok"
     diverged = None
@@ -191,6 +192,8 @@ def simulate(
             signals = start_signals(exp, plant, leader, snap)  # None: no signals on the route
             if signals is not None:
                 lead_cmd = signals.leader_command(lead_cmd)
+                if split:
+                    splitter = signals.splitter(timeline)
             meter = energy_meter(exp, getattr(plant, "traction", None))  # vehicle classes
             logged = tuple(snap.extra) if meter is None else \
                 (*(c for c in snap.extra if c not in meter.consumes), *meter.columns)
@@ -224,6 +227,8 @@ def simulate(
                     mask, own = timeline.commands(x, v, *radar)
                     a = np.where(mask, own, a)
                     head = timeline.head  # a front join hands the profile to the joiner
+                    if splitter is not None:  # heads of parts split off obey the signals
+                        a = splitter.cap(t, x, v, a)
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
                     # flags it saturated when outside [lo, hi])
@@ -250,6 +255,8 @@ def simulate(
                 t = snap.time_s
                 step_start[0] = t
                 x_meas, v_meas = snap.position_m, snap.speed_mps
+                if splitter is not None:
+                    splitter.step(t, snap)
                 if timeline is not None:
                     snap = _membership_step(timeline, t, snap, plant, protocol, link, cut_ins,
                                             exp, file)
@@ -272,6 +279,8 @@ def simulate(
                 new = plant.advance(policy)
                 if signals is not None and new is not None:
                     signals.after_step(new)
+                    if splitter is not None:
+                        splitter.after_step(new.time_s)
                 last_u = sent
                 extra = snap.extra if meter is None else meter.step(snap, new)
                 if k % every == 0:

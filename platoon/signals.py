@@ -118,9 +118,7 @@ def validate_settings(exp: Experiment, file: str) -> None:
                          "leader, and SUMO's car following stops at red (use 'obey', or a "
                          "scripted profile)", file=file, field="leader.signals")
     if pl.at_signal == "split":
-        raise InputError("'split' is not yet available: it needs the membership timeline of "
-                         "the manoeuvres (issue 23); use 'as-unit' (every red crossing is "
-                         "recorded)", file=file, field="platoon.at_signal")
+        _split_refusals(exp, file)
     if pl.stop_decel_mps2 is not None:
         decel = float(np.min(np.asarray(pl.decel_max_mps2, float)))
         if not 0 < pl.stop_decel_mps2 <= decel:
@@ -128,6 +126,36 @@ def validate_settings(exp: Experiment, file: str) -> None:
                              f"decelerates at more than 0 and at most the platoon's "
                              f"decel_max_mps2 ({decel:g} m/s^2)", file=file,
                              field="platoon.stop_decel_mps2")
+
+
+def _split_refusals(exp: Experiment, file: str) -> None:
+    """``split`` changes who follows whom (the manoeuvres' membership timeline): refused,
+    with the law or setting that cannot take it, where the manoeuvres refuse it too."""
+    c = exp.controller
+
+    def bad(field: str, why: str) -> InputError:
+        return InputError(f"'split' changes who follows whom at a signal; {why}", file=file,
+                          field=field)
+
+    if exp.plant == "sumo" and exp.leader.profile == "traffic":
+        raise bad("platoon.at_signal", "with a 'traffic' leader SUMO drives the head; use "
+                  "'as-unit' or a scripted leader")
+    if c.protocol.startswith(("cc-", "sumo-")):
+        raise bad("controller.protocol", f"{c.protocol!r} is SUMO's own C++ fed in the "
+                  "platoon's fixed order and cannot follow it: use its Python twin "
+                  f"{c.protocol.removeprefix('cc-')!r} (sumo-acc and sumo-cacc have none) "
+                  "or 'as-unit'")
+    if c.topology == "custom":
+        raise bad("controller.topology", "'custom' edges name fixed vehicle indices: use "
+                  "predecessor, bidirectional, lookahead or leader-predecessor")
+    for label in c.operator_labels:
+        kind = getattr(c, label).kind
+        if kind in ("delayed", "gps"):
+            raise bad(f"controller.{label}.kind", f"{kind!r} keeps a history of the fixed "
+                      "platoon: use linear, saturated or time-varying operators")
+    if exp.platoon.vehicle_class is not None:
+        raise bad("platoon.vehicle_class", "vehicle classes follow the fixed platoon's "
+                  "order; 'split' takes the platoon's own length and limit fields")
 
 
 def ideal_note(exp: Experiment) -> str | None:
@@ -762,6 +790,7 @@ class SignalLayer:
         self.start = snap
         self.last = snap
         self._snap = snap
+        self.split: SignalSplitter | None = None
 
     def leader_command(self, command: Callable[[float], float]) -> Callable[[float], float]:
         """``command`` (the profile's) capped by :class:`ObeyingLeader` when it obeys."""
@@ -778,6 +807,12 @@ class SignalLayer:
             return lead.command(t, float(s.position_m[0]), float(s.speed_mps[0]), base)
 
         return capped
+
+    def splitter(self, timeline: Any) -> SignalSplitter:
+        """The ``split`` policy on the run's membership timeline (kept for the record)."""
+        self.split = SignalSplitter(self.exp, timeline, self.live, self.observer,
+                                    self.observer.events)
+        return self.split
 
     def after_step(self, new: Any) -> None:
         """Crossings and stops of the step that ended in ``new`` (which the next step starts
@@ -819,3 +854,263 @@ def start_signals(exp: Experiment, plant: Any, profile: LeaderProfile,
     if exp.controller.protocol in NATIVE_PROTOCOLS and exp.platoon.at_signal == "as-unit":
         live.ignore_red(tuple(exp.platoon.ids)[1:])
     return SignalLayer(exp, live, profile, snap, plant.events)
+
+
+# --------------------------------------------------------------------------- split
+
+
+def braking_cap(x: float, v: float, line: float, b: float, decel: float, h: float,
+                lag: float = 0.0) -> float:
+    """The braking curve's command for a stop ``STOP_MARGIN_M`` before ``line`` at ``b``
+    (module docstring: ``v1^2 = 2 b (D - (v + v1) h / 2)``, ``D`` less ``v lag``), at
+    least ``-decel``."""
+    rest = max(line - STOP_MARGIN_M - x - v * h / 2 - v * lag, 0.0)
+    nxt = (-b * h + math.sqrt(b * b * h * h + 8 * b * rest)) / 2
+    if v <= b * h and nxt <= v:
+        nxt = 0.0
+    return max((nxt - v) / h, -decel)
+
+
+def comfortable_stop(x: float, v: float, line: float, b: float, lag: float = 0.0) -> bool:
+    """Whether a stop ``STOP_MARGIN_M`` before ``line`` needs at most ``b``:
+    ``v^2 <= 2 b (line - margin - x - v lag)``."""
+    room = line - STOP_MARGIN_M - x - v * lag
+    return room > 0 and v * v <= 2 * b * room
+
+
+#: Phase timeout of the manoeuvres a signal starts (a red's wait and the catch-up) [s].
+SPLIT_TIMEOUT_S = 600.0
+
+
+class SignalSplitter:
+    """``at_signal = "split"``: a follower that can stop comfortably before a red (or a
+    yellow it cannot clear) that its predecessor will cross stops, and heads the rear part
+    from then on; after green it catches up and rejoins — the manoeuvres' split and merge
+    (:mod:`platoon.maneuvers`) started by the signal.
+
+    Per step, before the law (:meth:`step`), along every platoon of the membership front
+    to back: member ``b`` splits off when its next stop line shows red (or a yellow it
+    cannot clear at its speed) and it can stop before it at ``stop_decel_mps2``
+    (:func:`comfortable_stop`, its own lag taken into account), while the member ahead of it
+    will not stop there (it has crossed, or is a follower that cannot stop comfortably, or
+    a head that clears the yellow). The split keeps ``b`` ``gap_m`` (the policy's gap at the
+    speed of the member ahead at the split) behind the front part's tail: it stops at the
+    line, and after green catches up with the manoeuvres' tracking law
+    (:func:`platoon.maneuvers.track`, at most ``approach_speed_mps`` faster than the front
+    part); once it has crossed the line a merge waits until it is back at that gap: the
+    platoon is whole again (the rejoin), and the merge's close-gap brings it into formation. Every head of a part split off obeys the signals as the leader does
+    (:meth:`cap`: the braking curve on its command). ``split`` and ``rejoin`` events; the
+    record of every split for ``metrics.json``.
+
+    Parameters
+    ----------
+    exp : the run's experiment
+    timeline : platoon.maneuvers.Timeline
+    live : the live signals (``state``; see :class:`platoon.sumo.signals.LiveSignals`)
+    observer : SignalObserver (each vehicle's next stop line)
+    events : list of Event
+    """
+
+    def __init__(self, exp: Experiment, timeline: Any, live: Any, observer: SignalObserver,
+                 events: list) -> None:
+        self.exp = exp
+        self.timeline = timeline
+        self.live = live
+        self.obs = observer
+        self.events = events
+        self.lines = live.lines
+        self.pos = [float(s.position_m) for s in self.lines]
+        self.b = float(exp.platoon.stop_decel_mps2)
+        self.h = float(exp.step_s)
+        self.decel = np.asarray(exp.platoon.decel_max_mps2, float)
+        self.lag = np.asarray(exp.actuation.lag_s, float)
+        self.ids = tuple(exp.platoon.ids)
+        self.splits: list[dict] = []
+        self._yellow: dict[tuple[int, int, float], bool] = {}
+
+    # -------------------------------------------------------------- decisions
+    def _stops(self, i: int, j: int, t: float, x: float, v: float) -> bool:
+        """Whether vehicle ``i`` would (or should) stop at stop line ``j`` now: red or a
+        yellow it cannot clear, and a comfortable stop within reach."""
+        c, switch = self.live.state(j, t)
+        line = self.pos[j]
+        if c in YELLOW_STATES:
+            key = (i, j, switch)
+            if key not in self._yellow:
+                clears = line - x <= v * max(switch - t, 0.0)
+                self._yellow[key] = not clears and comfortable_stop(
+                    x, v, line, self.b, float(self.lag[i]))
+            return self._yellow[key]
+        if c not in RED_STATES:
+            return False
+        return comfortable_stop(x, v, line, self.b, float(self.lag[i]))
+
+    def _head_stops(self, i: int, j: int, t: float, x: float, v: float) -> bool:
+        """Whether a head (which obeys the signals, :class:`ObeyingLeader`, :meth:`cap`)
+        stops at stop line ``j``: at red; at a yellow it cannot clear, when the stop needs
+        at most its ``decel_max``."""
+        c, switch = self.live.state(j, t)
+        if c in RED_STATES:
+            return True
+        if c not in YELLOW_STATES:
+            return False
+        line = self.pos[j]
+        clears = line - x <= v * max(switch - t, 0.0)
+        return not clears and v * v <= 2 * float(self.decel[i]) * (line - x -
+                                                                     v * float(self.lag[i]))
+
+    def _rejoins(self, t: float) -> None:
+        """Once the head of a part split off has crossed the stop line it stopped at, its
+        rejoin waits (a merge after the split, when it is back at the gap behind the front
+        part's tail)."""
+        from platoon.config import ManeuverSpec
+        from platoon.maneuvers import _Running
+
+        tl = self.timeline
+        for s in self.splits:
+            if s["_merge"] is not None or self.obs.next[s["_head"]] <= s["_line"]:
+                continue
+            rear = int(tl.platoon_id[s["_head"]])
+            if rear <= 0 or tl.membership.chains[rear][0] != s["_head"]:
+                continue  # not the head of a part of its own (the split did not happen)
+            n = s["_split"].rsplit("-", 1)[1]
+            merge = ManeuverSpec(kind="merge", id=f"signal-rejoin-{n}", start_s=t,
+                                 platoon=rear, after=s["_split"],
+                                 within_m=s["_gap"] + 0.5, phase_timeout_s=SPLIT_TIMEOUT_S)
+            tl.running.append(_Running(merge, merge.id))
+            s["_merge"] = merge.id
+
+    def step(self, t: float, snap: Any) -> None:
+        """Start the splits the signals ask for (and their rejoins) on the membership now."""
+        tl = self.timeline
+        x, v = snap.position_m, snap.speed_mps
+        nxt = self.obs.next
+        if self.splits:
+            self._rejoins(t)
+        for p, chain in enumerate(tl.membership.chains):
+            for a, b in zip(chain[:-1], chain[1:], strict=True):
+                j = nxt[b]
+                if j >= len(self.lines) or self.pos[j] - x[b] > 300.0:
+                    continue
+                if not self._stops(b, j, t, float(x[b]), float(v[b])):
+                    continue
+                if nxt[a] == j and (self._head_stops(a, j, t, float(x[a]), float(v[a]))
+                                    if a == chain[0] else
+                                    self._stops(a, j, t, float(x[a]), float(v[a]))):
+                    continue  # the member ahead stops there too: it follows as a unit
+                if any(r.status in ("waiting", "running") and r.spec.kind == "split"
+                       and r.spec.platoon == p for r in tl.running):
+                    break  # one split of a platoon at a time
+                self._split(t, p, chain.index(b), b, j,
+                            float(tl.policy[b] + tl.headway[b] * v[a]))
+                break
+
+    def _split(self, t: float, p: int, k: int, b: int, j: int, gap: float) -> None:
+        """Platoon ``p`` splits at member index ``k`` (vehicle ``b``, stopping at stop line
+        ``j``); the rear part keeps ``gap`` (the policy's gap at the speed of the member
+        ahead now) behind the front part's tail."""
+        from platoon.config import ManeuverSpec
+        from platoon.maneuvers import _Running
+
+        tl = self.timeline
+        n = len(self.splits)
+        split = ManeuverSpec(kind="split", id=f"signal-split-{n}", start_s=t, platoon=p,
+                             position=k, gap_m=gap, phase_timeout_s=SPLIT_TIMEOUT_S)
+        tl.running.append(_Running(split, split.id))
+        line = self.lines[j]
+        c, switch = self.live.state(j, t)
+        self.splits.append({"tls": line.tls, "stop_line_m": line.position_m,
+                            "head": self.ids[b], "platoon": p, "position": k,
+                            "split_s": float(t), "state": c, "rejoin_s": None,
+                            "whole_s": None, "green_s": None, "status": "split",
+                            "_split": split.id, "_merge": None, "_line": j, "_head": b,
+                            "_gap": gap})
+        self.events.append(Event(float(t), "split", self.ids[b], line.tls,
+                                 f"{self.ids[b]} can stop comfortably before signal "
+                                 f"{line.tls} ({_link_word(c)}), the member ahead of it "
+                                 f"will not: it heads the rear part (platoon {p} split at "
+                                 f"member {k})"))
+
+    def after_step(self, t: float) -> None:
+        """Follow the rejoins: the membership whole again (the merge's start) and the
+        formation settled (its end)."""
+        if not self.splits:
+            return
+        status = {r.id: r for r in self.timeline.running}
+        for s in self.splits:
+            if s["status"] in ("whole", "aborted"):
+                continue
+            if s["green_s"] is None:
+                c, _ = self.live.state(s["_line"], t)
+                if is_green(c) and t > s["split_s"]:
+                    s["green_s"] = float(t)
+            sp = status[s["_split"]]
+            if sp.status == "aborted":
+                s["status"], s["reason"] = "aborted", sp.reason
+                continue
+            if s["_merge"] is None:
+                continue
+            r = status[s["_merge"]]
+            if r.status == "running" and s["rejoin_s"] is None:
+                s["rejoin_s"], s["status"] = float(r.start_s), "rejoined"
+                self.events.append(Event(float(t), "rejoin", s["head"], s["tls"],
+                                         f"the rear part headed by {s['head']} rejoined "
+                                         f"{s['rejoin_s'] - s['split_s']:.1f} s after the "
+                                         f"split at {s['tls']}"))
+            if r.status == "completed":
+                s["whole_s"], s["status"] = float(r.end_s), "whole"
+            elif r.status == "aborted":
+                s["status"], s["reason"] = "aborted", r.reason
+
+    # -------------------------------------------------------------- commands
+    def cap(self, t: float, x: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The heads of parts split off obey the signals: their commands capped by the
+        braking curve of their next stop line (a red, or a yellow they cannot clear)."""
+        tl = self.timeline
+        out = u
+        for chain in tl.membership.chains[1:] if len(tl.membership.chains) > 1 else ():
+            if not chain:
+                continue
+            i = chain[0]
+            if i == tl.head:
+                continue
+            j = self.obs.next[i]
+            if j >= len(self.lines):
+                continue
+            xi, vi = float(x[i]), float(v[i])
+            line = self.pos[j]
+            if line - xi > STOP_MARGIN_M + vi * (self.h + self.lag[i]) + \
+                    vi * vi / (2 * self.b) + 5.0:
+                continue
+            c, switch = self.live.state(j, t)
+            stop = c in RED_STATES
+            if c in YELLOW_STATES:
+                key = (i, j, switch)
+                if key not in self._yellow:
+                    clears = line - xi <= vi * max(switch - t, 0.0)
+                    self._yellow[key] = not clears and vi * vi <= 2 * float(self.decel[i]) * \
+                        (line - xi - vi * float(self.lag[i]))
+                stop = self._yellow[key]
+            if stop:
+                capped = braking_cap(xi, vi, line, self.b, float(self.decel[i]), self.h,
+                                     float(self.lag[i]))
+                if capped < out[i]:
+                    if out is u:
+                        out = u.copy()
+                    out[i] = capped
+        return out
+
+    def record(self) -> list[dict]:
+        """Every split: where, who heads the rear, when the link turned green again, when
+        the platoon was whole (the rejoin) and in formation again, and the durations."""
+        out = []
+        for s in self.splits:
+            row = {k: v for k, v in s.items() if not k.startswith("_")}
+            g = s["green_s"]
+            row["rejoin_after_green_s"] = (s["rejoin_s"] - g
+                                           if s["rejoin_s"] is not None and g is not None
+                                           else None)
+            row["rejoin_duration_s"] = (s["rejoin_s"] - s["split_s"]
+                                        if s["rejoin_s"] is not None else None)
+            out.append(row)
+        return out

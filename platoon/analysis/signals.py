@@ -201,6 +201,7 @@ def signal_section(layer: SignalLayer, traj_path: Path) -> dict[str, Any]:
         drove = np.asarray(layer.last.position_m, float) - np.asarray(layer.start.position_m,
                                                                          float)
         lost = time_lost(layer.profile, drove, end_s)
+    splits = layer.split.record() if layer.split is not None else []
     waves = _waves(layer, end_s)
     if waves:
         _scan(Path(traj_path), n, waves)
@@ -219,9 +220,11 @@ def signal_section(layer: SignalLayer, traj_path: Path) -> dict[str, Any]:
         "leader_capped_steps": layer.leader.capped_steps if layer.leader else 0,
         "time_lost_s": lost,
         "time_lost_reason": reason,
-        "splits": 0,
-        "rejoins": 0,
-        "rejoin_durations_s": [],
+        "splits": len(splits),
+        "rejoins": sum(1 for s in splits if s["rejoin_s"] is not None),
+        "rejoin_durations_s": [s["rejoin_duration_s"] for s in splits
+                               if s["rejoin_duration_s"] is not None],
+        "split_records": splits,
         "stop_waves": waves,
         "phases": _phases(layer, end_s),
     }

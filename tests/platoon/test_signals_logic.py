@@ -257,8 +257,16 @@ def test_defaults_on_sumo_are_written_out():
     ({"platoon": {"size": 3, "stop_decel_mps2": 7.0}}, None, "platoon.stop_decel_mps2"),
     ({"platoon": {"size": 3, "stop_decel_mps2": 0.0}}, None, "platoon.stop_decel_mps2"),
     ({"leader": {"profile": "traffic", "signals": "ignore"}}, None, "leader.signals"),
-    ({"platoon": {"size": 3, "at_signal": "split"}}, "not yet available",
-     "platoon.at_signal"),
+    ({"platoon": {"size": 3, "at_signal": "split", "spacing_policy": "time-headway"},
+      "controller": {"protocol": "sumo-acc"}}, "use its Python twin", "controller.protocol"),
+    ({"platoon": {"size": 3, "at_signal": "split"},
+      "controller": {"topology": "custom", "edges": [[1, 0, 1.0], [2, 1, 1.0]]}},
+     "'custom' edges", "controller.topology"),
+    ({"platoon": {"size": 3, "at_signal": "split"},
+      "controller": {"L2": {"kind": "delayed", "delay_s": 0.1}}}, "keeps a history",
+     "controller.L2.kind"),
+    ({"platoon": {"size": 3, "at_signal": "split"},
+      "leader": {"profile": "traffic"}}, "'traffic' leader", "platoon.at_signal"),
 ])
 def test_bad_signal_settings_are_refused(table, value, field):
     d = {"plant": "sumo", "platoon": {"size": 3}, **table}
