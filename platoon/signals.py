@@ -884,22 +884,25 @@ SPLIT_TIMEOUT_S = 600.0
 
 class SignalSplitter:
     """``at_signal = "split"``: a follower that can stop comfortably before a red (or a
-    yellow it cannot clear) that its predecessor will cross stops, and heads the rear part
-    from then on; after green it catches up and rejoins — the manoeuvres' split and merge
-    (:mod:`platoon.maneuvers`) started by the signal.
+    yellow it cannot clear) that the members ahead of it cross stops, and heads the rear
+    part from then on; after green it catches up and rejoins — the manoeuvres' split and
+    merge (:mod:`platoon.maneuvers`) started by the signal.
 
     Per step, before the law (:meth:`step`), along every platoon of the membership front
-    to back: member ``b`` splits off when its next stop line shows red (or a yellow it
-    cannot clear at its speed) and it can stop before it at ``stop_decel_mps2``
-    (:func:`comfortable_stop`, its own lag taken into account), while the member ahead of it
-    will not stop there (it has crossed, or is a follower that cannot stop comfortably, or
-    a head that clears the yellow). The split keeps ``b`` ``gap_m`` (the policy's gap at the
-    speed of the member ahead at the split) behind the front part's tail: it stops at the
-    line, and after green catches up with the manoeuvres' tracking law
-    (:func:`platoon.maneuvers.track`, at most ``approach_speed_mps`` faster than the front
-    part); once it has crossed the line a merge waits until it is back at that gap: the
-    platoon is whole again (the rejoin), and the merge's close-gap brings it into formation. Every head of a part split off obeys the signals as the leader does
-    (:meth:`cap`: the braking curve on its command). ``split`` and ``rejoin`` events; the
+    to back: the first member ``b`` whose next stop line shows red (or a yellow it cannot
+    clear at its speed) and that can stop before it at ``stop_decel_mps2``
+    (:func:`comfortable_stop`, its own lag taken into account) splits off, unless the
+    platoon's head stops there (then the platoon stops behind it, as a unit): the head has
+    crossed that line, or clears its yellow, or cannot stop for it; the members between
+    them cannot stop comfortably and cross behind it.
+
+    The split keeps ``b`` ``gap_m`` (the policy's gap at the speed of the member ahead at
+    the split) behind the front part's tail: it stops at the line (every head of a part
+    split off obeys the signals as the leader does: :meth:`cap`), and after green catches
+    up with the manoeuvres' tracking law (:func:`platoon.maneuvers.track`, at most
+    ``approach_speed_mps`` faster than the front part); once it has crossed the line, a
+    merge waits until it is back at that gap: the platoon is whole again (the rejoin), and
+    the merge's close-gap brings it into formation. ``split`` and ``rejoin`` events; the
     record of every split for ``metrics.json``.
 
     Parameters
@@ -988,21 +991,24 @@ class SignalSplitter:
         if self.splits:
             self._rejoins(t)
         for p, chain in enumerate(tl.membership.chains):
-            for a, b in zip(chain[:-1], chain[1:], strict=True):
+            if len(chain) < 2:
+                continue
+            head = chain[0]
+            for k in range(1, len(chain)):
+                b = chain[k]
                 j = nxt[b]
                 if j >= len(self.lines) or self.pos[j] - x[b] > 300.0:
                     continue
-                if not self._stops(b, j, t, float(x[b]), float(v[b])):
-                    continue
-                if nxt[a] == j and (self._head_stops(a, j, t, float(x[a]), float(v[a]))
-                                    if a == chain[0] else
-                                    self._stops(a, j, t, float(x[a]), float(v[a]))):
-                    continue  # the member ahead stops there too: it follows as a unit
+                if nxt[head] == j and self._head_stops(head, j, t, float(x[head]),
+                                                       float(v[head])):
+                    break  # its head stops there: the part stops behind it, as a unit
+                if nxt[head] < j or not self._stops(b, j, t, float(x[b]), float(v[b])):
+                    continue  # the members ahead of it cross: it follows them across
                 if any(r.status in ("waiting", "running") and r.spec.kind == "split"
                        and r.spec.platoon == p for r in tl.running):
                     break  # one split of a platoon at a time
-                self._split(t, p, chain.index(b), b, j,
-                            float(tl.policy[b] + tl.headway[b] * v[a]))
+                a = chain[k - 1]
+                self._split(t, p, k, b, j, float(tl.policy[b] + tl.headway[b] * v[a]))
                 break
 
     def _split(self, t: float, p: int, k: int, b: int, j: int, gap: float) -> None:

@@ -18,7 +18,9 @@ over ``trajectories.parquet``:
   the followers (value, vehicle, time);
 * ``phases``: per stop line, the red intervals of the route's link while the platoon
   approached and crossed it (drawn on the report's time plots);
-* ``splits``, ``rejoin_durations_s``: the ``split`` policy's (0 and empty ``as-unit``).
+* ``splits``, ``rejoins``, ``rejoin_durations_s`` (split to rejoin) and ``split_records``
+  (per split: signal, head of the rear part, split, green, rejoin and in-formation times,
+  ``rejoin_after_green_s``, status): the ``split`` policy's (none ``as-unit``).
 """
 
 from __future__ import annotations
@@ -303,4 +305,9 @@ def report_section(metrics: Any, table) -> list[str]:
         waves = pd.DataFrame(sig["stop_waves"])
         waves["stopped"] = waves["stopped"].map(lambda v: ", ".join(map(str, v)))
         out.append(table(waves, "stop-waves"))
+    if sig.get("split_records"):
+        out.append("<p>Splits (platoon.at_signal = 'split'): who heads the rear part, when "
+                   "the link turned green again, when the platoon was whole again (the "
+                   "rejoin) and in formation.</p>")
+        out.append(table(pd.DataFrame(sig["split_records"]), "splits"))
     return out

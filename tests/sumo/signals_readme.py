@@ -15,6 +15,8 @@ README = REPO / "README.md"
 CONTROLLERS = ("compositional", "conventional", "naive", "acc", "ploeg-cacc")
 COMMAND = ("platoon compare sumo_scenarios/experiments/urban-signals.toml --controllers "
            + ",".join(CONTROLLERS))
+#: the same with the followers splitting at signals (rows named "<controller>, split")
+SPLIT = " --set platoon.at_signal=split"
 
 
 def spacing(config: dict) -> str:
@@ -25,7 +27,7 @@ def spacing(config: dict) -> str:
 
 
 def row(name: str, metrics: dict, config: dict) -> str:
-    """The README table row of one controller's run."""
+    """The README table row of one controller's run (``name`` its first cell)."""
     s, sa = metrics["signals"], metrics["safety"]
     status = metrics["status"]
     if status != "ok":

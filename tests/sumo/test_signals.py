@@ -491,24 +491,25 @@ def test_the_readme_row_of_the_example(obey):
 def test_the_readme_table_of_the_paper_laws_and_two_peers(tmp_path):
     """Every row of the README's signal table, from the command it shows; and every
     controller met the same leader (its trajectory identical in all five runs)."""
-    from signals_readme import COMMAND, CONTROLLERS, readme_rows, row
+    from signals_readme import COMMAND, CONTROLLERS, SPLIT, readme_rows, row
 
     from platoon.cli import main
     from platoon.schema import read_toml
 
-    out = tmp_path / "cmp"
-    argv = COMMAND.split()[1:] + ["--out", str(out), "--quiet"]
-    argv[1] = str(REPO / argv[1])
-    assert main(argv) == 0
     rows = readme_rows()
     lead = {}
-    for name in CONTROLLERS:
-        run = out / "runs" / name
-        metrics = json.loads((run / "metrics.json").read_text())
-        assert row(name, metrics, read_toml(run / "config.toml")) in rows, name
-        traj = pd.read_parquet(run / "trajectories.parquet")
-        lead[name] = traj[traj.vehicle == 0].position_m.to_numpy()
+    for suffix, extra in (("", ""), (", split", SPLIT)):
+        out = tmp_path / f"cmp{len(extra)}"
+        argv = (COMMAND + extra).split()[1:] + ["--out", str(out), "--quiet"]
+        argv[1] = str(REPO / argv[1])
+        assert main(argv) == 0
+        for name in CONTROLLERS:
+            run = out / "runs" / name
+            metrics = json.loads((run / "metrics.json").read_text())
+            assert row(name + suffix, metrics, read_toml(run / "config.toml")) in rows, name
+            traj = pd.read_parquet(run / "trajectories.parquet")
+            lead[name + suffix] = traj[traj.vehicle == 0].position_m.to_numpy()
     k = min(len(x) for x in lead.values())
     for name, x in lead.items():
         np.testing.assert_array_equal(x[:k], lead["compositional"][:k], err_msg=name)
-    assert len(rows) == len(CONTROLLERS)
+    assert len(rows) == 2 * len(CONTROLLERS)

@@ -15,7 +15,6 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from platoon.config import experiment_from_dict
@@ -115,6 +114,7 @@ def test_the_follower_that_can_stop_splits_off_and_the_platoon_rejoins(split, li
     gap = x[2] - 5.0 - x[3] - 10.0
     bound = gap / 5.0 + (12.0 + 5.0) / (2 * 2.5) + 10.0
     assert 0 < rec["rejoin_after_green_s"] <= bound
+    assert rec["rejoin_after_green_s"] == pytest.approx(118.2, abs=1.0)  # as the README says
     assert ev.query("kind == 'rejoin'").time_s.iloc[0] == pytest.approx(rec["rejoin_s"],
                                                                         abs=0.11)
     # the membership: two platoons while split, one again after the rejoin
