@@ -290,3 +290,27 @@ def test_braking_curve_is_the_closed_form_of_the_sampled_stop():
         d = 100.0 - 1.0 - x
         assert v1 * v1 == pytest.approx(2 * b * (d - (v + v1) * h / 2), rel=1e-9)
         assert math.isfinite(u)
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.5])
+def test_a_comfortable_stop_is_the_one_a_split_asks_for(lag):
+    """comfortable_stop: v^2 <= 2 b (line - 1 m - x - v lag), the same room the braking
+    curve stops in (its last point 1 m before the line, v lag earlier with a lag)."""
+    from platoon.signals import braking_cap, comfortable_stop
+
+    b, v, line = 3.0, 12.0, 100.0
+    edge = line - 1.0 - v * lag - v * v / (2 * b)  # where the stop needs exactly b
+    assert comfortable_stop(edge - 1e-6, v, line, b, lag)
+    assert not comfortable_stop(edge + 1e-3, v, line, b, lag)
+    assert not comfortable_stop(line - 0.5, 0.0, line, b, lag)  # past the stop point
+    if lag:
+        return  # the lagged curve on a lagged car: test_a_leader_with_its_own_lag_...
+    # from that edge the braking curve needs no more than b (sampled), and stops in time
+    h, x, u_min = 0.1, edge - 1e-6, 0.0
+    for _ in range(400):
+        u = braking_cap(x, v, line, b, 6.0, h)
+        u_min = min(u_min, u)
+        v1 = max(v + u * h, 0.0)
+        x += (v + v1) / 2 * h
+        v = v1
+    assert x < line and v == 0.0 and u_min >= -b * 1.1

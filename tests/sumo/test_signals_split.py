@@ -137,3 +137,16 @@ def test_as_a_unit_the_same_followers_cross_at_red(line, tmp_path):
     ev = run.events.query("kind == 'red-crossing'")
     assert sorted(ev.vehicle) == [f"platoon.{i}" for i in (3, 4, 5)]
     assert [v for v, _ in could_have_stopped(run, line)] == [3, 4, 5]
+
+
+def test_where_the_head_stops_the_platoon_stops_as_a_unit(line, tmp_path):
+    """The leader meets B0's red (it arrives 33 s into it): it stops, the platoon stops
+    behind it, and nothing splits (every follower could stop comfortably, but none needs
+    to leave its platoon for it)."""
+    d = experiment(line, duration_s=60.0, sumo={"depart_pos_m": 2300.0})
+    run = simulate(experiment_from_dict(d), tmp_path / "unit")
+    ev = run.events
+    assert not (ev.kind == "split").any() and not (ev.kind == "red-crossing").any()
+    assert sorted(ev.query("kind == 'signal-stop'").vehicle) == [f"platoon.{i}"
+                                                                 for i in range(6)]
+    assert (run.trajectories.platoon_id == 0).all()
