@@ -792,14 +792,16 @@ class SignalLayer:
         self._snap = snap
         self.split: SignalSplitter | None = None
 
-    def leader_command(self, command: Callable[[float], float]) -> Callable[[float], float]:
-        """``command`` (the profile's) capped by :class:`ObeyingLeader` when it obeys."""
+    def leader_command(self, command: Callable[[float, float], float]
+                       ) -> Callable[[float, float], float]:
+        """``command`` (the leader's, ``(t, v_0) -> u_0``: :mod:`platoon.leader_drive`) capped
+        by :class:`ObeyingLeader` when it obeys."""
         lead = self.leader
         if lead is None:
             return command
 
-        def capped(t: float) -> float:
-            base = command(t)
+        def capped(t: float, v0: float) -> float:
+            base = command(t, v0)
             if lead._skip and not lead.off:  # far from any stop (ObeyingLeader.command)
                 lead._skip -= 1
                 return base

@@ -665,6 +665,10 @@ def unmodelled_dynamics(config: Experiment | Mapping) -> list[str]:
             out.append("V2V beacon hold")
         if com.loss > 0:
             out.append("V2V packet loss")
+        out += [f"V2V channel model {m!r}" for m in com.channel.models if m != "bernoulli"]
+    fb = exp.controller.fallback
+    if fb is not None and fb.mode != "off":
+        out.append(f"fallback layer ({fb.mode})")
     if exp.maneuvers:
         out.append("manoeuvres (the graph changes with the membership)")
     return out
@@ -793,6 +797,11 @@ def analytic_withheld(
         out.append("fewer than 3 vehicles (no error ratio)")
     if protocol in PEER_CLOSED_FORMS:
         out += [d for d in unmodelled_dynamics(exp) if d != "actuator lag"]
+        lag = np.atleast_1d(np.asarray(exp.actuation.lag_s, float))
+        if protocol == "ploeg-cacc" and exp.comms.beacon_acceleration == "measured" and \
+                (lag[1:] > 0).any():
+            out.append("the feed-forward is the predecessor's measured acceleration "
+                       "(comms.beacon_acceleration; the closed form has its command)")
     elif protocol in LTI_PROTOCOLS:
         for label in ("L1", "L2"):
             kind = getattr(ctl, label).kind
