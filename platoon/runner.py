@@ -19,16 +19,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from controllers.peers import CC_STANDSTILL_M, CONSENSUS_STANDSTILL_M, DEFAULT_HEADWAY_S
-from platoon import __version__
+from platoon import __version__, datafault
 from platoon import rundir as rd
 from platoon.beacons import controller_accelerations
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink, build_link
 from platoon.config import (
-    CC_PEER,
     NATIVE_PROTOCOLS,
     PEER_PROTOCOLS,
-    PROTOCOL_POLICY,
+    SUMO_MODEL_HEADWAY_S,  # noqa: F401 - re-exported (it was defined here)
     Experiment,
     desired_offsets,
     experiment_from_dict,
@@ -154,8 +152,10 @@ def simulate(
     """Run ``exp`` and write ``out_dir`` (created; existing run files are replaced atomically).
 
     ``hook(k, snapshot)``, when given, is called every step (tests and sweeps use it to inject
-    faults). ``report``: write ``report.html`` (default: as ``[output] report`` says;
-    ``platoon compare`` passes False and has the report drawn beside its next run).
+    faults); a snapshot it returns is used instead of the plant's (checked as a plant
+    reading: :mod:`platoon.datafault`). ``report``: write ``report.html`` (default: as
+    ``[output] report`` says; ``platoon compare`` passes False and has the report drawn
+    beside its next run).
     ``record=False`` skips the run record (no ``metrics.json``, no report; ``metrics`` is
     None): for benchmarks that time the step alone.  ``law_hook(t, protocol)``, when given,
     is called every step just before the law is evaluated (tests read the graph it acts on).
@@ -213,7 +213,8 @@ def simulate(
     signals = splitter = None
     meter = None
     status = "ok"
-    diverged = None
+    diverged = fault = None
+    sumo_leader = exp.leader.profile == "traffic"  # SUMO drives it: it has no command
     try:
         with plant:
             try:
@@ -284,9 +285,16 @@ def simulate(
 
             switching = hasattr(protocol, "events")
             bar = _progress(exp.steps, quiet, exp.name)
-            for k in range(exp.steps):
-                if hook is not None:
-                    hook(k, snap)
+            source = datafault.SUMO_READ if exp.plant == "sumo" else datafault.PLANT_READ
+            gaps = timeline is None  # with manoeuvres a car that follows no one has no gap
+            fault = datafault.read_fault(snap.time_s, snap, snap.extra.get("cut_in"), source,
+                                         gaps)
+            for k in range(exp.steps if fault is None else 0):
+                if hook is not None and (given := hook(k, snap)) is not None:
+                    snap = given
+                    if (fault := datafault.read_fault(snap.time_s, snap, snap.extra.get(
+                            "cut_in"), source, gaps)) is not None:
+                        break
                 t = snap.time_s
                 step_start[0] = t
                 x_meas, v_meas = snap.position_m, snap.speed_mps
@@ -309,6 +317,11 @@ def simulate(
                 else:
                     protocol.record(t, x_meas, v_meas)
                 if link is not None:
+                    # the packet's content: the measured state and the last command, for a
+                    # leader SUMO drives its realised acceleration (:mod:`platoon.datafault`)
+                    if last_u is not None and (fault := datafault.beacon_command(
+                            last_u, snap.accel_mps2, sumo_leader, t)) is not None:
+                        break
                     link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
                 new = plant.advance(policy)
@@ -331,11 +344,22 @@ def simulate(
                 if new is None:
                     status = plant.status
                     break
-                if (diverged := _diverged(t, new, raw, spacing, plant, exp,
-                                          timeline)) is not None:
-                    status = "diverged"
+                if (found := _diverged(t, new, raw, spacing, exp, timeline)) is not None:
+                    # a NaN read from SUMO or received over V2V is a data fault, not the law's
+                    fault = _data_fault(t, new, exp, link, cut_ins, timeline)
+                    if fault is None:
+                        diverged = found
+                        who = exp.platoon.ids[found.vehicle]
+                        plant.events.append(Event(float(t), "diverged", who, "", found.reason))
                     break
                 snap = new
+            if fault is not None:
+                status = "data-fault"
+                plant.events.append(Event(float(fault.time_s), "data-fault",
+                                          exp.platoon.ids[fault.vehicle], "",
+                                          fault.text(tuple(exp.platoon.ids))))
+            elif diverged is not None:
+                status = "diverged"
             if bar is not None:
                 bar.close()
             logger.close()
@@ -352,13 +376,17 @@ def simulate(
     if not record:
         return RunResult(out_dir, status, None)
     from platoon.analysis.signals import signal_section
+
+    comms = comms_record(link if c.enabled else None, protocol)
     metrics = _metrics(out_dir, exp).with_run(
         status=status,
         wall_time_s=wall,
         platoon_version=__version__,
         sumo_version=list(getattr(plant, "version", None) or []) or None,
         diverged=diverged.as_metrics(tuple(exp.platoon.ids)) if diverged else None,
-        comms=comms_record(link if c.enabled else None, protocol),
+        comms=None if comms is None else
+        {**comms, "leader_beacon": datafault.leader_beacon_text(sumo_leader)},
+        data_fault=fault.as_metrics(tuple(exp.platoon.ids)) if fault else None,
         signals=(signal_section(signals, out_dir / rd.TRAJECTORIES) if signals is not None
                  else {"note": note} if note is not None else None),
     )
@@ -379,20 +407,32 @@ def simulate(
     return RunResult(out_dir, status, metrics)
 
 
-def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, plant: Plant,
-              exp: Experiment, timeline: Timeline | None = None):
-    """The divergence of the step that started at ``t`` (recorded as an event), or None."""
+def _diverged(t: float, new, raw: np.ndarray, spacing: np.ndarray, exp: Experiment,
+              timeline: Timeline | None = None):
+    """What the divergence check finds in the step that started at ``t``, or None."""
     # the followers' commands: the law's, or what SUMO's own controllers commanded
     law = raw
     x, v = new.position_m, new.speed_mps
     if timeline is not None:  # only the laws' commands; vehicles gone at an exit are no sign
         law = np.where(timeline.in_law, raw, 0.0)
         x, v = np.nan_to_num(x), np.nan_to_num(v)
-    found = divergence(t, x, v, law, new.gap_m - spacing)
-    if found is not None:
-        who = exp.platoon.ids[found.vehicle]
-        plant.events.append(Event(float(t), "diverged", who, "", found.reason))
-    return found
+    return divergence(t, x, v, law, new.gap_m - spacing)
+
+
+def _data_fault(t: float, new, exp: Experiment, link, cut_ins, timeline=None):
+    """When the divergence check fails: a non-finite value SUMO returned (``new``), or one
+    the laws received (the link's held packets, the radar of a stranger ahead), found first
+    (:mod:`platoon.datafault`); None when the inputs were finite (the law itself diverged).
+    The ideal plant's own state is the law's doing, not data; with manoeuvres a vehicle gone
+    at an exit reads NaN by design, so SUMO's readings are not searched there."""
+    if exp.plant == "sumo" and timeline is None and \
+            (found := datafault.read_fault(t, new)) is not None:
+        return found
+    if link is not None and (found := datafault.received_fault(t, link.received())) is not None:
+        return found
+    if cut_ins is not None and cut_ins.active:
+        return datafault.radar_fault(t, cut_ins.cut, cut_ins.gap, cut_ins.speed)
+    return None
 
 
 def _membership_step(timeline: Timeline, t: float, snap, plant, protocol, link, cut_ins,
@@ -486,35 +526,15 @@ def run_experiment(
     return simulate(exp, Path(out_dir), file=file, quiet=quiet)
 
 
-#: Default time headway of SUMO's own ACC and CACC car-following models (their ``tau``) [s].
-SUMO_MODEL_HEADWAY_S = 1.0
-
-
 def with_protocol(exp: Experiment, protocol: str, file: str = "<experiment>") -> Experiment:
     """The same experiment under another controller of
-    :data:`platoon.config.CONTROLLER_NAMES` (``platoon compare``), validated again."""
-    c = exp.controller
-    if protocol == "compositional-3":
-        ctl = dataclasses.replace(c, protocol="compositional", order=3, L3=c.L3 or c.L2)
-    else:
-        ctl = dataclasses.replace(c, protocol=protocol, order=2, L3=None)
-    name = ctl.protocol
-    platoon = exp.platoon
-    want = PROTOCOL_POLICY[name]
-    if platoon.spacing_policy != want:
-        # each controller with its own spacing policy: a time-headway peer gets its own
-        # default headway (SUMO's CC model's, or its ACC/CACC models') and a 2 m standstill
-        if want == "time-headway":
-            peer = CC_PEER.get(name, name)
-            headway = DEFAULT_HEADWAY_S.get(peer, SUMO_MODEL_HEADWAY_S)
-            standstill = CONSENSUS_STANDSTILL_M if peer == "consensus" else CC_STANDSTILL_M
-            platoon = dataclasses.replace(platoon, spacing_policy=want, headway_s=headway,
-                                          standstill_m=standstill)
-        else:
-            platoon = dataclasses.replace(platoon, spacing_policy=want)
-    actuation = exp.actuation
-    if name.startswith("cc-"):  # the CC model's engine is Plexe's lag
-        actuation = dataclasses.replace(actuation, lag_model="plexe")
-    new = dataclasses.replace(exp, controller=ctl, platoon=platoon, actuation=actuation,
-                              name=f"{exp.name}-{protocol}")
-    return experiment_from_dict(to_dict(new), file=file)
+    :data:`platoon.config.CONTROLLER_NAMES` (:func:`platoon.config.variant_data` on the
+    experiment's resolved fields), validated again.
+
+    A resolved experiment no longer says which spacing fields its file left to the protocol:
+    its spacing policy is kept when ``protocol`` is designed for it, else ``protocol`` gets
+    its own policy and defaults (:func:`platoon.config.protocol_defaults`).  ``platoon
+    compare`` builds its variants from the file itself, where that is known."""
+    from platoon.config import variant_data
+
+    return experiment_from_dict(variant_data(to_dict(exp), protocol), file=file)

@@ -42,6 +42,7 @@ from platoon.analysis.metrics import Metrics, load_metrics, per_vehicle_table, s
 from platoon.analysis.savings import energy_section
 from platoon.analysis.signals import mark_signals
 from platoon.analysis.signals import report_section as signals_section
+from platoon.disturbance import cut_in_windows
 from platoon.errors import InputError
 from platoon.leader_drive import vehicles_text
 
@@ -226,23 +227,6 @@ def _max_peak(metrics: dict[str, Any]) -> float:
     return float(p.max()) if p.size else 0.0
 
 
-def cut_in_windows(events: pd.DataFrame, end_s: float) -> list[tuple[str, str, float, float]]:
-    """``(member, stranger, start_s, end_s)`` of every cut-in (a stranger directly ahead of a
-    member), from the ``cut-in`` / ``cut-out`` events; a cut-in still open at the end lasts
-    to ``end_s``."""
-    if events is None or not len(events):
-        return []
-    out = []
-    ins = events[events["kind"] == "cut-in"]
-    outs = events[events["kind"] == "cut-out"]
-    for _, a in ins.iterrows():
-        later = outs[(outs["vehicle"] == a["vehicle"]) & (outs["other"] == a["other"])
-                     & (outs["time_s"] >= a["time_s"])]
-        stop = float(later["time_s"].iloc[0]) if len(later) else float(end_s)
-        out.append((str(a["vehicle"]), str(a["other"]), float(a["time_s"]), stop))
-    return out
-
-
 def _viridis():
     import matplotlib
 
@@ -277,6 +261,9 @@ def _sparse_minor_ticks(*axes: Any) -> None:
 
 
 def _plot_errors(view: _View, ax: Axes) -> None:
+    from platoon.analysis.styles import FAILED_LINESTYLE, failure_label
+
+    failed = failure_label(view.metrics)
     wide = view.errors
     end = float(wide.index.max()) if len(wide) else 0.0
     for k, (_, _, t0, t1) in enumerate(cut_in_windows(view.run.events, end)):
@@ -295,19 +282,40 @@ def _plot_errors(view: _View, ax: Axes) -> None:
             wide[v],
             color=cmap(k / max(1, len(cols) - 1)),
             lw=0.8,
+            ls=FAILED_LINESTYLE if failed else "-",
             label=f"e{v}" if len(cols) <= 10 else None,
         )
+    if failed:
+        _mark_failed(ax, failed)
     ax.set(xlabel="time [s]", ylabel="spacing error e_i [m]")
     if len(cols) <= 10 and ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
 
 
-def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]]) -> None:
-    for label, metrics in items:
+def _plot_peaks(ax: Axes, items: list[tuple[str, dict[str, Any]]],
+                spread: dict[str, list[dict[str, Any]]] | None = None) -> None:
+    """Peak error against the vehicle index, one line per run; with ``spread`` (a
+    controller's records over several seeds, closed-loop traffic) the median line and the
+    min-max band over them."""
+    from platoon.analysis.styles import failure_label, style
+
+    for k, (label, metrics) in enumerate(items):
         i, p = _peaks(metrics)
         g = metrics["string_stability"]["growth"]["class"]
-        ax.semilogy(i, np.maximum(p, 1e-9), "o-", label=f"{label} ({g})")
+        seeds = (spread or {}).get(label) or []
+        failed = next((f for f in map(failure_label, seeds or [metrics]) if f), None)
+        # a failed run: hollow markers, dashed line, what ended it (issue 21)
+        text = f"{label} ({failed}: no verdict)" if failed else f"{label} ({g})"
+        if len(seeds) > 1:  # median [min-max] over the seeds
+            stack = np.array([_peaks(m)[1] for m in seeds], dtype=float)
+            p = np.nanmedian(stack, axis=0)
+            kw = style(k, failed is not None)
+            ax.fill_between(i, np.maximum(np.nanmin(stack, axis=0), 1e-9),
+                            np.maximum(np.nanmax(stack, axis=0), 1e-9), color=kw["color"],
+                            alpha=0.15, lw=0)
+            text += f", median [min-max] of {len(seeds)} seeds"
+        ax.semilogy(i, np.maximum(p, 1e-9), label=text, **style(k, failed is not None))
     _plain_log_labels(ax.yaxis)
     _sparse_minor_ticks(ax.yaxis)
     ax.set(xlabel="vehicle index i", ylabel="peak |e_i| [m] (log)")
@@ -336,7 +344,17 @@ def _plot_heatmap(view: _View, ax: Axes, vmax: float | None = None) -> None:
     ax.set(xlabel="time [s]", ylabel="vehicle index i")
 
 
+def _mark_failed(ax: Axes, text: str) -> None:
+    """The label of a failed run on its panel (issue 21)."""
+    ax.text(0.99, 0.97, f"run {text}: no verdict", transform=ax.transAxes, ha="right",
+            va="top", fontsize=8, color="tab:red",
+            bbox={"facecolor": "white", "edgecolor": "tab:red", "alpha": 0.8})
+
+
 def _plot_speeds(view: _View, ax: Axes) -> None:
+    from platoon.analysis.styles import FAILED_LINESTYLE, failure_label
+
+    failed = failure_label(view.metrics)
     wide = view.speeds
     mark_signals(ax, view.metrics, legend=False)
     cmap = _viridis()
@@ -346,8 +364,11 @@ def _plot_speeds(view: _View, ax: Axes) -> None:
             wide[v],
             color="k" if v == 0 else cmap(k / len(wide.columns)),
             lw=1.2 if v == 0 else 0.7,
+            ls=FAILED_LINESTYLE if failed else "-",
             label="leader" if v == 0 else None,
         )
+    if failed:
+        _mark_failed(ax, failed)
     if view.metrics.get("maneuvers"):
         from platoon.analysis.maneuvers import mark_phases
 
@@ -445,7 +466,10 @@ def _page(title: str, body: list[str]) -> str:
 
 
 def _growth_text(metrics: dict[str, Any]) -> str:
-    return summary_row(metrics)["growth"]
+    from platoon.analysis.growth import growth_label
+
+    g = metrics["string_stability"]["growth"]
+    return g.get("label") or growth_label(g)
 
 
 def write_run_report(run_dir: str | Path) -> Path:
@@ -663,7 +687,16 @@ def _run_label(run: Run, metrics: dict[str, Any]) -> str:
 
 
 def _diverged_text(label: str, metrics: dict[str, Any]) -> str | None:
-    """The headline of a run stopped by divergence (no string-stability verdict)."""
+    """The headline of a run stopped by divergence or a data fault (no string-stability
+    verdict)."""
+    if metrics.get("status") == "data-fault":
+        d = metrics.get("data_fault") or {}
+        t = d.get("time_s")
+        when = f" at t = {t:.4g} s" if isinstance(t, (int, float)) else ""
+        return (f"{label}: a data fault{when} ({d.get('text', 'a non-finite signal')}) "
+                "stopped the run: a NaN crossed into the controllers, which is not the "
+                "law's behaviour; no string-stability verdict, the figures cover the run up "
+                "to then.")
     if metrics.get("status") != "diverged":
         return None
     d = metrics.get("diverged") or {}
@@ -754,11 +787,11 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
     """
     groups: dict[str, list[str]] = {}
     order = {"flat": 0, "levels": 1, "polynomial": 2, "geometric": 3, "unsettled": 4,
-             "indeterminate": 5, "diverged": 6}
+             "indeterminate": 5, "diverged": 6, "data-fault": 7}
 
     def group(m: dict[str, Any]) -> str:
-        if m.get("status") == "diverged":
-            return "diverged"
+        if m.get("status") in ("diverged", "data-fault"):
+            return str(m["status"])
         ss = m["string_stability"]
         cls, h2t = ss["growth"]["class"], ss["head_to_tail_ratio_linf"]
         if _not_judged(m):
@@ -793,6 +826,7 @@ def comparison_headline(items: list[tuple[str, dict[str, Any]]], tol: float = 1e
         "unsettled": "cannot be judged yet (still travelling down the platoon) under",
         "indeterminate": "have no growth class under",
         "diverged": "diverged (run stopped, no verdict) under",
+        "data-fault": "cannot be judged: a data fault stopped the run (not the law) under",
     }
     clauses = [f"{phrases[k]} {' and '.join(v)}" for k, v in groups.items()]
     sentence = "Spacing errors " + "; ".join(clauses) + "."
@@ -822,7 +856,11 @@ def _column(plot, labels: Sequence[str], views: Sequence[_View], sharey: bool,
         out.append(plot(view, ax, **kw))
         # at a fixed height (y=1): placed automatically, matplotlib measures every axis's
         # tick labels for each title, a third of a stacked figure's drawing
-        ax.set_title(lab, fontsize=9, y=1.0)
+        from platoon.analysis.styles import failure_label
+
+        failed = failure_label(view.metrics)
+        ax.set_title(f"{lab} [{failed}]" if failed else lab, fontsize=9, y=1.0,
+                     color="tab:red" if failed else "k")
         ax.label_outer()
     return _png(fig), out
 
@@ -835,6 +873,9 @@ def write_comparison_report(
     *,
     views: Sequence[_View] | None = None,
     executor: Executor | None = None,
+    headline: str | None = None,
+    sections: Sequence[str] = (),
+    spread: dict[str, list[dict[str, Any]]] | None = None,
 ) -> Path:
     """Compare several runs: ``out_dir/report.html`` and ``out_dir/metrics.csv``.
 
@@ -855,6 +896,15 @@ def write_comparison_report(
         Workers that draw the figures, one task per figure, beside this process
         (:func:`draw`; ``platoon compare`` passes processes that never started SUMO); all
         in this process when not given. The report is the same either way.
+    headline : str, optional
+        The report's first line (``platoon compare``: the ranking's,
+        :func:`platoon.analysis.ranking.headline`); default :func:`comparison_headline`.
+    sections : sequence of str
+        HTML placed after the headline (``platoon compare``: the ranking, the disturbance
+        every controller met, the cut-ins), before the metrics table.
+    spread : dict, optional
+        Per label, its records over several seeds (closed-loop traffic): the peak-error
+        figure draws their median and min-max band.
 
     Returns
     -------
@@ -884,7 +934,7 @@ def write_comparison_report(
 
     vmax = max(_max_peak(m) for _, m in items) or 1.0  # one colour scale for all runs
     jobs = [
-        partial(_figure, _plot_peaks, items, size=(FIGURE_WIDTH_IN, 4.2)),
+        partial(_figure, _plot_peaks, items, spread, size=(FIGURE_WIDTH_IN, 4.2)),
         partial(_column, _plot_errors, labels, views, True, 2.4),
         partial(_column, _plot_heatmap, labels, views, False, 2.4, vmax=vmax),
         partial(_column, _plot_speeds, labels, views, True, 2.4),
@@ -897,7 +947,10 @@ def write_comparison_report(
 
     title = title or "platoon comparison"
     body = [
-        f"<p class='headline'>{html.escape(comparison_headline(items))}</p>",
+        f"<p class='headline'>{html.escape(headline or comparison_headline(items))}</p>",
+        *sections,
+        *([f"<p>String-stability classes: {html.escape(comparison_headline(items))}</p>"]
+          if headline else []),
         "<h2>Metrics</h2>",
         _table(summary, "metrics"),
         "<p>head_to_tail = ||e_{N-1}|| / ||e_1||; analytic_sup_gamma = sup over ω and i of the "
@@ -961,6 +1014,10 @@ def build_reports(paths: Sequence[str | Path]) -> list[Path]:
             written.append(Path(write_sweep_report(path)))
         elif _is_run(path):
             written.append(write_run_report(path))
+        elif (path / "comparison.json").is_file():  # platoon compare's: with its ranking
+            from platoon.compare import rebuild_report
+
+            written.append(rebuild_report(path))
         elif runs := _child_runs(path):
             written.append(
                 write_comparison_report(runs, path, labels=[r.name for r in runs], title=path.name)

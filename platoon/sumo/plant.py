@@ -263,6 +263,13 @@ class SumoPlant(MembershipReads, Plant):
         self._hi = setup.accel_max_mps2
         self._hard = -setup.decel_max_mps2 - 1e-6
         self._emergency_any = self._override_any = False
+        #: recorded cut-ins replayed as scripted strangers (``[sumo] cut_ins``), or None
+        self.strangers = None
+        if setup.cut_ins:
+            from platoon.sumo.strangers import Strangers
+
+            self.strangers = Strangers(setup.cut_ins, setup.step_s, self.ids,
+                                       setup.lengths_m, self._event)
         #: the members' power limit (``platoon.energy.TractionLimit``), or None
         self.traction = setup.traction
         self._gap = np.full(n, np.nan)  # the last reading's gaps and grade (power limit)
@@ -279,7 +286,7 @@ class SumoPlant(MembershipReads, Plant):
             return 0.0
         import libsumo
 
-        return float(libsumo.simulation.getTime()) - self._t0
+        return round(float(libsumo.simulation.getTime()) - self._t0, 9)  # as Snapshot.time_s
 
     def _sumo_messages(self) -> str:
         return sumo_messages(self._tmp)
@@ -596,7 +603,8 @@ class SumoPlant(MembershipReads, Plant):
                 if intruder and not first:
                     self._event("cut-in", ids[i], intruder, detail=f"{intruder} is between "
                                 f"{ids[i]} and its predecessor {ids[i - 1]} "
-                                f"(radar gap {radar_gap[i]:.2f} m)")
+                                f"(radar gap {radar_gap[i]:.2f} m, length "
+                                f"{veh.getLength(intruder):.3f} m)")
                 self._cut_in[i] = intruder
         self._cut_in_any = any(self._cut_in)
         return self._snapshot(libsumo, x, v, a, gap, sg, radar_gap, radar_v, cut)
@@ -710,6 +718,8 @@ class SumoPlant(MembershipReads, Plant):
                       maxlen=0)
             else:
                 deque(map(api.set_speed, self.ids, target.tolist()), maxlen=0)
+            if self.strangers is not None:
+                self.strangers.before_step(libsumo, t, self._x, self._v, target, self.road)
             api.step(0.0)
             self._k += 1
             if self._feed is not None:

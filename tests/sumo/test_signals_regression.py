@@ -1,8 +1,9 @@
 """No regression from the signal layer: the shipped motorway experiments (no signals on
 their routes) drive the trajectories they drove before issue 26, to 1e-9 m.
 
-The baseline ``data/motorway-baseline.npz`` was written by ``motorway_baseline.py`` on the
-tree before the signal layer (commit c4014b9); the default suite reruns 20 s of
+The baseline ``data/motorway-baseline.npz`` was written by ``motorway_baseline.py`` on main
+before the signal layer was merged (2eca2cf: issues 20 and 21 changed the peers' and the
+leader's motion, on purpose; c4014b9 was the first baseline); the default suite reruns 20 s of
 ``highway-sinusoid`` and ``brake-peers`` (every step), ``pytest -m extended`` the four
 shipped SUMO experiments over their whole horizons (every 10th step). Each scripted one
 also runs with ``leader.signals = "ignore"``, which must give the same.
