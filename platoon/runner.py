@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +50,7 @@ from platoon.leader import LeaderProfile, leader_profile
 from platoon.leader_drive import leader_drive
 from platoon.maneuvers import MEMBERSHIP_COLUMNS, Timeline, expand
 from platoon.plant import Event, Plant
+from platoon.signals import ideal_note, start_signals
 
 if TYPE_CHECKING:
     from platoon.analysis.metrics import Metrics
@@ -162,9 +164,12 @@ def simulate(
     file_exp = exp  # what config.toml records; the run's vehicles include the joiners
     exp = expand(exp)
     leader = leader_profile(exp)
+    if (note := ideal_note(exp)) is not None:
+        print(f"platoon: note: {file}: {note}", file=sys.stderr)
     protocol = build_protocol(exp, leader, file)
     plant = make_plant(exp, file, out_dir)  # validates the SUMO setup before anything is written
-    timeline = Timeline(exp, plant.events) if exp.maneuvers else None
+    split = exp.plant == "sumo" and exp.platoon.at_signal == "split"  # at signals (issue 26)
+    timeline = Timeline(exp, plant.events) if exp.maneuvers or split else None
     if timeline is not None:
         plant.set_predecessors(timeline.pred)
     created = not out_dir.exists()
@@ -205,6 +210,7 @@ def simulate(
     every = exp.output.log_every
     started = time.perf_counter()
     logger = None
+    signals = splitter = None
     meter = None
     status = "ok"
     diverged = fault = None
@@ -218,6 +224,11 @@ def simulate(
                     shutil.rmtree(out_dir, ignore_errors=True)
                 raise
             rd.write_toml(out_dir / rd.CONFIG, to_dict(file_exp))
+            signals = start_signals(exp, plant, leader, snap)  # None: no signals on the route
+            if signals is not None:
+                lead_cmd = signals.leader_command(lead_cmd)
+                if split:
+                    splitter = signals.splitter(timeline)
             meter = energy_meter(exp, getattr(plant, "traction", None))  # vehicle classes
             logged = tuple(snap.extra) if meter is None else \
                 (*(c for c in snap.extra if c not in meter.consumes), *meter.columns)
@@ -251,6 +262,8 @@ def simulate(
                     mask, own = timeline.commands(x, v, *radar)
                     a = np.where(mask, own, a)
                     head = timeline.head  # a front join hands the profile to the joiner
+                    if splitter is not None:  # heads of parts split off obey the signals
+                        a = splitter.cap(t, x, v, a)
                 u0 = lead_cmd(t, v[head])
                 if first[0]:
                     # the command of the step as the protocol gave it (logged; the logger
@@ -285,6 +298,8 @@ def simulate(
                 t = snap.time_s
                 step_start[0] = t
                 x_meas, v_meas = snap.position_m, snap.speed_mps
+                if splitter is not None:
+                    splitter.step(t, snap)
                 if timeline is not None:
                     snap = _membership_step(timeline, t, snap, plant, protocol, link, cut_ins,
                                             exp, file)
@@ -310,6 +325,10 @@ def simulate(
                     link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
                 first[0] = True
                 new = plant.advance(policy)
+                if signals is not None and new is not None:
+                    signals.after_step(new)
+                    if splitter is not None:
+                        splitter.after_step(new.time_s)
                 last_u = sent
                 if native:  # what SUMO's own controllers commanded (plant.native_commands)
                     raw[1:] = plant.native_commands[1:]
@@ -356,6 +375,8 @@ def simulate(
     wall = time.perf_counter() - started
     if not record:
         return RunResult(out_dir, status, None)
+    from platoon.analysis.signals import signal_section
+
     comms = comms_record(link if c.enabled else None, protocol)
     metrics = _metrics(out_dir, exp).with_run(
         status=status,
@@ -366,6 +387,8 @@ def simulate(
         comms=None if comms is None else
         {**comms, "leader_beacon": datafault.leader_beacon_text(sumo_leader)},
         data_fault=fault.as_metrics(tuple(exp.platoon.ids)) if fault else None,
+        signals=(signal_section(signals, out_dir / rd.TRAJECTORIES) if signals is not None
+                 else {"note": note} if note is not None else None),
     )
     from platoon.analysis import run_outcome  # what ended the run, and when (issue 13)
 

@@ -40,6 +40,8 @@ from platoon.analysis.frequency import (
 from platoon.analysis.load import Run, load_run, read_steps
 from platoon.analysis.metrics import Metrics, load_metrics, per_vehicle_table, summary_row
 from platoon.analysis.savings import energy_section
+from platoon.analysis.signals import mark_signals
+from platoon.analysis.signals import report_section as signals_section
 from platoon.disturbance import cut_in_windows
 from platoon.errors import InputError
 from platoon.leader_drive import vehicles_text
@@ -267,6 +269,7 @@ def _plot_errors(view: _View, ax: Axes) -> None:
     for k, (_, _, t0, t1) in enumerate(cut_in_windows(view.run.events, end)):
         ax.axvspan(t0, t1, color="tab:red", alpha=0.12, lw=0,
                    label="stranger in a gap (cut-in)" if k == 0 else None)
+    mark_signals(ax, view.metrics)
     if view.metrics.get("maneuvers"):
         from platoon.analysis.maneuvers import mark_phases
 
@@ -353,6 +356,7 @@ def _plot_speeds(view: _View, ax: Axes) -> None:
 
     failed = failure_label(view.metrics)
     wide = view.speeds
+    mark_signals(ax, view.metrics, legend=False)
     cmap = _viridis()
     for k, v in enumerate(wide.columns):
         ax.plot(
@@ -549,6 +553,7 @@ def _write_run_report(run: Run, view: _View, drawn: list[Any] | None = None) -> 
         _img(heat_uri, "spacing error heat map"),
         *_maneuvers_section(metrics),
         *_events_section(run),
+        *signals_section(metrics, _table),
         *_comms_section(metrics),
         "<h2>Vehicles</h2>",
         f"<p>{html.escape(vehicles_text(run.experiment, metrics['comfort'].get('command_source')))}"
