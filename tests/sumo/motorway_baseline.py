@@ -2,9 +2,10 @@
 
 The signal layer (issue 26) must leave every network without traffic signals exactly as it
 was: ``tests/sumo/test_signals_regression.py`` reruns these experiments and compares them
-with ``data/motorway-baseline.npz``, which this script wrote on main just before issue 26 was merged
-(2eca2cf, after issues 20 and 21 changed motorway motion on purpose; first on c4014b9): ``python tests/sumo/motorway_baseline.py``.  Rerun it only when a change
-is *meant* to change motorway trajectories (and say so in that change).
+with ``data/motorway-baseline.npz``, which this script wrote on main just before issue 26
+was merged (2eca2cf, after issues 20 and 21 changed motorway motion on purpose; first on
+c4014b9): ``python tests/sumo/motorway_baseline.py``.  Rerun it only when a change is
+*meant* to change motorway trajectories (and say so in that change).
 
 Two sets: ``short`` (20 s of ``highway-sinusoid`` and ``brake-peers``, every step: the
 default suite) and ``full`` (the four shipped SUMO experiments over their whole horizon,
