@@ -372,6 +372,23 @@ class V2VLink:
             out = self.cut_ins.adjust(signal, values, graph, out)
         return out
 
+    def received(self) -> dict[str, np.ndarray]:
+        """The newest value held from each sender, per signal, before age compensation and
+        radar (what the laws' reads start from; :mod:`platoon.datafault` searches it).
+
+        A sender's entry is non-finite when any link holds a non-finite value of it (0
+        elsewhere, and for a vehicle no one hears)."""
+        if self.links is None:
+            return {}
+        tx = self.links.tx
+        out = {}
+        for name, held in (*zip(STATE_SIGNALS, self._held, strict=True), *self._held_extra.items()):
+            per_sender = np.zeros(self.n)
+            bad = ~np.isfinite(held)
+            per_sender[tx[bad]] = held[bad]
+            out[name] = per_sender
+        return out
+
     def held(self, signal: str, graph, values: np.ndarray | None = None) -> np.ndarray:
         """What ``graph.rows[e]`` holds of ``graph.cols[e]``: the newest packet it received on
         that link, its ``signal`` (``"time"`` of sending, or a state signal) *as sent*, with
