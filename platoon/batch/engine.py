@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from controllers.errors import ControllerError
-from platoon import __version__
+from platoon import __version__, datafault
 from platoon import rundir as rd
 from platoon.batch.plan import batch_key
 from platoon.batch.system import (
@@ -165,7 +165,8 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
          quiet: bool, protocol=None) -> list[PointResult]:
     """:func:`run_batch` of points whose laws build (``protocol``: their batched law)."""
     from platoon.analysis import run_outcome
-    from platoon.analysis.metrics import reduce_run
+    from platoon.analysis.amplification import needed_vehicles
+    from platoon.analysis.metrics import _with_broadband, reduce_run
 
     keys = {batch_key(e) for e in exps}
     if len(keys) > 1:
@@ -219,6 +220,7 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
                      extra=AGE_COLUMNS if link is not None else ())
     ended = np.full(B, -1)  # logged rows of a point that has ended (diverged), else -1
     diverged: list = [None] * B
+    faults: list = [None] * B
     stats: list = [None] * B
     started = time.perf_counter()
 
@@ -291,10 +293,18 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
                     continue
                 live[b] = False
                 ended[b] = record.k
-                diverged[b] = found
                 ids = plant.point_ids[b]
-                plant.point_events[b].append(Event(float(t), "diverged", ids[found.vehicle],
-                                                   "", found.reason))
+                # as the runner: a non-finite value the point's laws received over V2V is a
+                # data fault, not the law's divergence (the ideal plant has no reads to fault)
+                if link is not None and (bad := datafault.received_fault(
+                        t, {k_: v_[sl] for k_, v_ in link.received().items()})) is not None:
+                    faults[b] = bad
+                    plant.point_events[b].append(Event(float(bad.time_s), "data-fault",
+                                                       ids[bad.vehicle], "", bad.text(ids)))
+                else:
+                    diverged[b] = found
+                    plant.point_events[b].append(Event(float(t), "diverged",
+                                                       ids[found.vehicle], "", found.reason))
                 if e0.comms.enabled:
                     stats[b] = link.point_stats(b)
                 plant.freeze(b)
@@ -310,21 +320,31 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
     err = record.gap[:record.k] - spacing
     err -= headway * record.v[:record.k]
     err[:, heads] = np.nan
+    wide = needed_vehicles(N)
     out = []
     for b, e in enumerate(exps):
         rows = record.k if ended[b] < 0 else int(ended[b])
         sl = slice(b * N, (b + 1) * N)
-        status = "ok" if diverged[b] is None else "diverged"
+        status = "data-fault" if faults[b] is not None else \
+            "ok" if diverged[b] is None else "diverged"
         events = tuple(plant.point_events[b])
         events_frame = _events_frame(events)
         chunk = _chunk(record, err, rows, sl, lo[sl], hi[sl])
         t = record.t[:rows]
         m = reduce_run([chunk], N, e, events_frame, t_range=(float(t[0]), float(t[-1])),
                        columns=rd.COLUMNS)
+        # the broadband amplification the runner's reader adds (no cut-ins on this plant)
+        cols = {"spacing_error_m": err[:rows, sl][:, wide], "speed_mps":
+                record.v[:rows, sl][:, wide]}
+        m = _with_broadband(m, e, t, lambda col, _, cols=cols: cols[col], [], [], None)
+        ids = tuple(e.platoon.ids)
+        comms = None if stats[b] is None else \
+            {**stats[b], "leader_beacon": datafault.leader_beacon_text(False)}
         m = m.with_run(status=status, wall_time_s=wall, platoon_version=__version__,
                        sumo_version=None,
-                       diverged=diverged[b].as_metrics(tuple(e.platoon.ids))
-                       if diverged[b] else None, comms=stats[b])
+                       diverged=diverged[b].as_metrics(ids) if diverged[b] else None,
+                       comms=comms,
+                       data_fault=faults[b].as_metrics(ids) if faults[b] else None)
         m = m.with_run(outcome=run_outcome(m, e, events_frame))
         d = out_dirs[b]
         if d is not None:
