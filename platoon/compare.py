@@ -183,7 +183,11 @@ def on_traffic(exp: Experiment, file: str = "<experiment>") -> bool:
         return True
     from platoon.sumo import sumo_setup
 
-    return bool(sumo_setup(exp, file).background_traffic)
+    setup = sumo_setup(exp, file)
+    if setup.net_file is not None:  # a plain network: traffic only from its routes or trips
+        return setup.background_traffic and (bool(setup.route_files)
+                                             or setup.random_trips_veh_per_h > 0)
+    return bool(setup.background_traffic)
 
 
 def compare(

@@ -513,3 +513,18 @@ def test_the_readme_table_of_the_paper_laws_and_two_peers(tmp_path):
     for name, x in lead.items():
         np.testing.assert_array_equal(x[:k], lead["compositional"][:k], err_msg=name)
     assert len(rows) == 2 * len(CONTROLLERS)
+
+
+def test_compare_replays_only_where_a_plain_network_has_traffic(tmp_path):
+    """A plain network has traffic only from its route files or randomTrips demand: the
+    shipped example has neither, so ``platoon compare`` runs every controller on the same
+    scripted leader (mode "fixed", its time lost against the free run), not a replay of a
+    reference run's leader, whose signal stops would hide the time the signals cost."""
+    from platoon.compare import on_traffic
+
+    f = EXAMPLE
+    assert not on_traffic(load_experiment(f), str(f))
+    trips = _plain(tmp_path, routes=None)
+    assert on_traffic(load_experiment(trips), str(trips))
+    quiet = _plain(tmp_path, background_traffic=False, random_trips_veh_per_h=None)
+    assert not on_traffic(load_experiment(quiet), str(quiet))
