@@ -193,6 +193,15 @@ class _View:
         out = self.link.neighbours(signal, values, graph)
         return self.owner._adjust(signal, values, graph, out)
 
+    def held(self, signal: str, graph, values: np.ndarray | None = None) -> np.ndarray:
+        """The packets as sent (the peers' reads, ``V2VLink.held``), adjusted as
+        :meth:`neighbours` is: a dropped edge reads the receiver's own value, the
+        predecessor's acceleration its estimate (send times are left as they are)."""
+        out = self.link.held(signal, graph, values)
+        if signal == "time" or values is None:
+            return out
+        return self.owner._adjust(signal, values, graph, out)
+
     def __getattr__(self, name: str):
         return getattr(self.link, name)
 

@@ -152,3 +152,51 @@ def test_the_layer_is_transparent_on_a_perfect_link():
             np.testing.assert_array_equal(layer.accel(t, x, v, link), law.accel(t, x, v, link))
             link.end_evaluation()
         assert not layer.events and not layer.in_fallback.any()
+
+
+def test_estimated_feeds_ploeg_the_estimate_in_place_of_the_held_packet():
+    """Ploeg's CACC reads its predecessor's acceleration from the packet as sent
+    (``link.held``); with every radio silent from 1 s, once a follower is on ``estimated``
+    its command is Ploeg's recursion with that acceleration replaced by the radar estimate,
+    recomputed here by hand (h u_k = h u_{k-1} + dt (-u_{k-1} + kp e + kd e' + a_hat)); before,
+    with the held packet.  A layer that only adjusted ``neighbours`` reads left the stale
+    packet in (this failed so after the peers moved to ``held``)."""
+    from controllers.peers import PloegCACC
+
+    n, dt, h, kp, kd = 4, 0.1, 0.5, 0.2, 0.7
+    offsets = -6.0 * np.arange(n)  # 2 m standstill + 4 m cars
+    law = PloegCACC(n, offsets, h, dt)
+    params = FallbackParams(mode="estimated", max_age_s=0.35, recover_after_s=1.0,
+                            maneuver_time_s=1.0, accel_std_mps2=1.0, speed_noise_mps=0.05)
+    layer = Degrading(law, params, offsets, np.full(n, 2.0), np.full(n, h), dt)
+    ch = Channel([Outages([Outage(1.0, 5.0, None)])], ("outages",))
+    link = V2VLink(n, dt, beacon_interval_s=dt, radar=True, channel=ch)
+    link.listen(law.pred)
+    est = PredecessorEstimator(n - 1, dt, 1.0, 1.0, 0.05)
+    rng = np.random.default_rng(5)
+    u_ref, held_a = np.zeros(n - 1), np.zeros(n - 1)
+    estimated = 0
+    for k in range(50):
+        t = dt * k
+        a = np.sin(t + np.arange(n)) + rng.normal(0, 0.1, n)
+        v = 20 + 2 * np.cos(0.7 * t + np.arange(n)) + rng.normal(0, 0.05, n)
+        x = offsets - h * v + 20 * t + rng.normal(0, 0.2, n)
+        link.begin_step(k, t, x, v, a, a)
+        layer.record(t, x, v, a)
+        u = layer.accel(t, x, v, link, a)
+        link.end_evaluation()
+        a_hat = est.update(v[:-1])
+        if t < 1.0 - 1e-9:
+            held_a = a[:-1].copy()  # the last packets before the outage
+        on = layer.in_fallback[1:]
+        assert on.all() == (1.3 - 1e-9 <= t < 5.0) or t >= 5.0
+        up = np.where(on, a_hat, held_a)
+        e = x[:-1] - x[1:] - 6.0 - h * v[1:]
+        edot = v[:-1] - v[1:] - h * a[1:]
+        u_ref = u_ref + dt / h * (-u_ref + kp * e + kd * edot + up)
+        if t < 5.0:
+            np.testing.assert_allclose(u[1:], u_ref, atol=1e-12)
+            estimated += int(on.all())
+        else:
+            break
+    assert estimated == 37 and not np.allclose(a_hat, held_a, atol=0.05)
