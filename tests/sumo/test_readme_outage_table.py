@@ -2,10 +2,13 @@
 (``platoon compare sumo_scenarios/experiments/brake-outage.toml ...`` with each fallback
 mode, and the same with ``--set controller.topology="leader-predecessor"``): status, first
 collision, minimum gap, peak spacing error, time in fallback and switches as printed there.
-Three rows run in the default suite, every row with ``pytest -m extended``."""
+Three rows run in the default suite, every row with ``pytest -m extended``; and that the
+experiment is Plexe's braking demo (``plexe-brake.toml``) with only the outage and the
+fallback added, the outage covering the braking's first 2 s."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -16,10 +19,11 @@ from platoon.runner import simulate, with_protocol
 
 ROOT = Path(__file__).resolve().parents[2]
 OUTAGE = ROOT / "sumo_scenarios" / "experiments" / "brake-outage.toml"
+PLEXE_BRAKE = ROOT / "sumo_scenarios" / "experiments" / "plexe-brake.toml"
 NAMES = {"compositional (order 2)": "compositional", "conventional": "conventional",
          "compositional-3 (lag-aware)": "compositional-3", "path-cacc": "path-cacc",
          "acc": "acc", "ploeg-cacc": "ploeg-cacc", "consensus": "consensus"}
-SAMPLED = {("predecessor", "ploeg-cacc", "estimated"), ("predecessor", "compositional", "acc"),
+SAMPLED = {("predecessor", "ploeg-cacc", "estimated"), ("predecessor", "path-cacc", "acc"),
            ("leader-predecessor", "compositional", "drop-edges")}
 
 
@@ -45,6 +49,25 @@ def test_the_table_has_every_python_law_with_and_without_fallback():
     assert {(n, "off") for n in NAMES.values()} <= modes
     assert {(n, "acc") for n in NAMES.values()} <= modes
     assert ("ploeg-cacc", "estimated") in modes and ("compositional", "drop-edges") in modes
+
+
+def test_the_experiment_is_plexes_braking_demo_with_the_outage():
+    """Every field of brake-outage.toml but its name, channel and fallback is
+    plexe-brake.toml's (so the braking table's rows are its runs without the outage), and
+    the outage silences every vehicle for the 2 s from the braking command, starting on a
+    beacon step (the beacon sent with the command is the first lost)."""
+    outage, plexe = load_experiment(OUTAGE), load_experiment(PLEXE_BRAKE)
+    assert outage.controller.fallback.mode == "acc" and plexe.controller.fallback is None
+    (window,) = outage.comms.channel.outages
+    start = plexe.leader.start_s
+    assert (window.start_s, window.end_s, window.vehicles) == (start, start + 2.0, "all")
+    beacon = outage.comms.beacon_interval_s
+    assert abs(start / beacon - round(start / beacon)) < 1e-9
+    same = dataclasses.replace(
+        outage, name=plexe.name, comms=dataclasses.replace(outage.comms,
+                                                           channel=plexe.comms.channel),
+        controller=dataclasses.replace(outage.controller, fallback=None))
+    assert same == plexe
 
 
 def _check_row(tmp_path, topology, name, mode, cells):
