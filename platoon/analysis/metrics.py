@@ -246,6 +246,9 @@ class Metrics(Mapping):
     diverged: dict[str, Any] | None = None
     comms: dict[str, Any] | None = None
     outcome: dict[str, Any] | None = None
+    #: traffic signals on a SUMO route (:mod:`platoon.analysis.signals`), or the ideal
+    #: plant's note that it has none
+    signals: dict[str, Any] | None = None
     #: a non-finite value where a signal crosses into the controllers (issue 21;
     #: :mod:`platoon.datafault`): time, vehicle, signal, source, value, text
     data_fault: dict[str, Any] | None = None
@@ -1084,7 +1087,7 @@ def _summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
     ss = metrics["string_stability"]
     g = ss["growth"]
     sa, co, en = metrics["safety"], metrics["comfort"], metrics["energy"]
-    return {
+    row = {
         "protocol": metrics.get("protocol"), "topology": metrics.get("topology"),
         "status": metrics.get("status"),
         "head_to_tail_l2": ss["head_to_tail_ratio_l2"],
@@ -1100,3 +1103,8 @@ def _summary_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
         "fuel_total_mg": en["fuel_total_mg"], "co2_total_mg": en["co2_total_mg"],
         "energy_saving_rel": en.get("platoon_saving_rel"),
     }
+    sig = metrics.get("signals")
+    if sig and "stops" in sig:  # a route with traffic signals (platoon.analysis.signals)
+        row.update(signal_stops=sig["stops"], red_crossings=sig["red_crossings"],
+                   splits=sig["splits"])
+    return row
