@@ -383,7 +383,9 @@ class PloegCACCParams:
 
 @final
 class PloegCACC(PeerProtocol):
-    """Ploeg's CACC: time headway, the predecessor's command as feed-forward.
+    """Ploeg's CACC: time headway, the predecessor's acceleration from its beacon as
+    feed-forward (its command, the design's ``u_{i-1}``, when ``comms.beacon_acceleration =
+    "controller"``; its measured acceleration with ``"measured"``, as Plexe's brakedemo sends).
 
     Ploeg, Scheepers, van Nunen, van de Wouw & Nijmeijer, "Design and experimental evaluation
     of cooperative adaptive cruise control", IEEE ITSC 2011: the controller state is the
@@ -395,8 +397,10 @@ class PloegCACC(PeerProtocol):
     integrated as SUMO's CC model does, by forward Euler over the control step ``dt``:
     ``u_{i,k} = u_{i,k-1} + dt / h (-u_{i,k-1} + k_p e_i + k_d e_i' + u_{i-1,k-1})``.
     Defaults ``h = 0.5 s``, ``k_p = 0.2``, ``k_d = 0.7``, ``s_0 = 2 m``.  With the ideal
-    feed-forward the vehicle-to-vehicle transfer is ``Gamma(s) = 1 / (h s + 1)`` whatever the
-    vehicle's lag (strictly string stable).
+    feed-forward (the predecessor's command, undelayed) the vehicle-to-vehicle transfer is
+    ``Gamma(s) = 1 / (h s + 1)`` whatever the vehicle's lag (strictly string stable); a
+    measured acceleration arrives through the predecessor's lag, which the design does not
+    assume.
     """
 
     signals = ("position", "speed", "command")
