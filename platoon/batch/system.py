@@ -215,6 +215,8 @@ class _Group:
     tx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     stats: LinkStats | None = None
     flight: deque = field(default_factory=deque)
+    #: the group is the whole batch (its links are every tracked link, in order)
+    every: bool = False
 
 
 class _NoChannel(Channel):
@@ -299,6 +301,7 @@ class BatchedV2VLink(V2VLink):
             g.links = np.concatenate(spans)
             g.tx = self.links.tx[g.links]
             g.stats = LinkStats(g.links.size, float(t))
+            g.every = g.links.size == self.links.size
 
     def _grow(self) -> None:
         raise RuntimeError("a batched link tracks every graph its law reads before the first "
@@ -343,6 +346,16 @@ class BatchedV2VLink(V2VLink):
     def _deliver_group(self, g: _Group, p: Packet) -> None:
         """:meth:`platoon.comms.V2VLink._deliver` on the links of one group."""
         g.stats.update(p.ok, p.time_s)
+        p.delivered = True
+        self.deliveries += 1
+        if g.every and p.ok is None:  # the whole batch, every packet: the single link's path
+            self._held_t[:] = p.time_s
+            np.take(p.state, self.links.tx, axis=1, out=self._held)
+            for name, values in p.extra.items():
+                np.take(values, self.links.tx, out=self._held_extra[name])
+            self.sent += 1
+            self.delivered += 1
+            return
         li, tx = g.links, g.tx
         if p.ok is not None:
             li, tx = li[p.ok], tx[p.ok]
@@ -350,8 +363,6 @@ class BatchedV2VLink(V2VLink):
         self._held[:, li] = p.state[:, tx]
         for name, values in p.extra.items():
             self._held_extra[name][li] = values[tx]
-        p.delivered = True
-        self.deliveries += 1
         self.sent[g.vehicles] += 1
         self.delivered[g.vehicles] += 1 if p.sender_ok is None else p.sender_ok[g.vehicles]
 
