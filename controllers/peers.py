@@ -76,7 +76,14 @@ def _headways(headway_s: npt.ArrayLike, n: int) -> FloatArray:
     return h
 
 
-def _positive(name: str, value: float, zero: bool = False) -> float:
+def _positive(name: str, value: float | FloatArray, zero: bool = False) -> float | FloatArray:
+    """A parameter: a number, or (a batch of platoons) one number per vehicle."""
+    if np.ndim(value):
+        arr = np.asarray(value, dtype=np.float64)
+        if not np.isfinite(arr).all() or (arr < 0).any() or (not zero and (arr == 0).any()):
+            raise ControllerError(f"{name}: must be finite and {'>=' if zero else '>'} 0, "
+                                  f"got {arr.tolist()!r}")
+        return arr
     v = float(value)
     if not math.isfinite(v) or v < 0 or (v == 0 and not zero):
         raise ControllerError(f"{name}: must be finite and {'>=' if zero else '>'} 0, got {v}")
@@ -100,6 +107,12 @@ class PeerProtocol(ABC):
         model are bounded as in the CC model, whose controller acceleration is bounded by
         the speeds the vehicle can reach in one step: at most ``hi``, at least ``-v / dt``
         (``lo`` does not bound it: the CC model's engine clamps its output).
+    platoons
+        ``n`` vehicles as this many independent platoons of ``n / platoons`` each (vehicle
+        ``b * size`` leads platoon ``b``; :meth:`rewire`): the batched ideal plant
+        (:mod:`platoon.batch`) runs the points of a map as one system.  Every parameter may
+        then be one number per vehicle (each platoon its own); with numbers, the arithmetic
+        is the single run's, term for term.
     """
 
     order = 2
@@ -114,10 +127,14 @@ class PeerProtocol(ABC):
 
     def __init__(self, n: int, offsets: npt.ArrayLike,
                  accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-                 step_s: float | None = None) -> None:
+                 step_s: float | None = None, *, platoons: int = 1) -> None:
         if n < 2:
             raise ControllerError(f"{type(self).__name__}: needs at least 2 vehicles, got {n}")
         self.n = int(n)
+        if platoons < 1 or self.n % platoons or self.n // platoons < 2:
+            raise ControllerError(f"{type(self).__name__}: {n} vehicles are not {platoons} "
+                                  "platoons of at least 2")
+        self.platoons = int(platoons)
         self.offsets = np.asarray(offsets, dtype=np.float64).copy()
         if self.offsets.shape != (self.n,):
             raise ControllerError(f"offsets: must have shape ({n},), got {self.offsets.shape}")
@@ -139,6 +156,11 @@ class PeerProtocol(ABC):
         self._u = np.zeros(self.n)        # commands of the step being computed (saturated)
         self._u_prev = np.zeros(self.n)   # commands of the previous step (what V2V carries)
         self._have_step = False
+        if self.platoons > 1:
+            size = self.n // self.platoons
+            idx = np.arange(self.n)
+            head = idx - idx % size
+            self.rewire(np.where(idx == head, -1, idx - 1), np.where(idx == head, -1, head))
 
     def record(self, t: float, x: npt.ArrayLike, v: npt.ArrayLike,
                a: npt.ArrayLike | None = None) -> None:
@@ -230,6 +252,11 @@ class PeerProtocol(ABC):
             np.maximum(out, -v / self.step_s, out=out)
         return out
 
+    def _at(self, value: float | FloatArray) -> float | FloatArray:
+        """A parameter as the law applies it: a number, or one per vehicle taken at the
+        followers."""
+        return value[self._f] if isinstance(value, np.ndarray) else value
+
     @abstractmethod
     def _law(self, t: float, xt: FloatArray, v: FloatArray, a: FloatArray, link,
              first: bool) -> FloatArray:
@@ -279,24 +306,23 @@ class ACC(PeerProtocol):
     def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike,
                  params: ACCParams | None = None,
                  accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-                 step_s: float | None = None) -> None:
-        super().__init__(n, offsets, accel_limits, step_s)
+                 step_s: float | None = None, *, platoons: int = 1) -> None:
+        super().__init__(n, offsets, accel_limits, step_s, platoons=platoons)
         p = params or ACCParams()
         self.params = p
         self.headway = _headways(headway_s, self.n)
-        for name in ("lambda_per_s", "cruise_kp", "cruise_accel_mps2", "cruise_decel_mps2"):
-            _positive(name, getattr(p, name))
-        _positive("cruise_speed_mps", p.cruise_speed_mps, zero=True)
+        self._k = tuple(_positive(name, getattr(p, name)) for name in (
+            "lambda_per_s", "cruise_kp", "cruise_decel_mps2", "cruise_accel_mps2"))
+        self._cruise = _positive("cruise_speed_mps", p.cruise_speed_mps, zero=True)
 
     def _law(self, t, xt, v, a, link, first):
-        p = self.params
+        lam, kp, decel, accel = (self._at(k) for k in self._k)
         h = self.headway[self._f]
         xp = self._nbr(link, "position", xt, self.pred)
         vp = self._nbr(link, "speed", v, self.pred)
         e = xp - xt[self._f] - h * v[self._f]
-        acc = (vp - v[self._f] + p.lambda_per_s * e) / h
-        cc = np.clip(-p.cruise_kp * (v[self._f] - p.cruise_speed_mps), -p.cruise_decel_mps2,
-                     p.cruise_accel_mps2)
+        acc = (vp - v[self._f] + lam * e) / h
+        cc = np.clip(-kp * (v[self._f] - self._at(self._cruise)), -decel, accel)
         return np.minimum(cc, acc)
 
 
@@ -340,23 +366,26 @@ class PathCACC(PeerProtocol):
     def __init__(self, n: int, offsets: npt.ArrayLike,
                  params: PathCACCParams | None = None,
                  accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-                 step_s: float | None = None) -> None:
-        super().__init__(n, offsets, accel_limits, step_s)
+                 step_s: float | None = None, *, platoons: int = 1) -> None:
+        super().__init__(n, offsets, accel_limits, step_s, platoons=platoons)
         p = params or PathCACCParams()
         self.params = p
-        _positive("c1", p.c1)
-        _positive("omega_n", p.omega_n)
-        if not (math.isfinite(p.xi) and p.xi >= 1):
+        c1, wn, xi = _positive("c1", p.c1), _positive("omega_n", p.omega_n), p.xi
+        if np.ndim(xi):
+            xi = np.asarray(xi, dtype=np.float64)
+            root = np.sqrt(xi * xi - 1)
+        elif math.isfinite(xi) and xi >= 1:
+            root = math.sqrt(xi * xi - 1)
+        if not (np.isfinite(xi).all() and np.all(np.asarray(xi) >= 1)):
             raise ControllerError(f"xi: must be finite and >= 1 (sqrt(xi^2 - 1)), got {p.xi}")
         if p.use_prediction and self.step_s is None:
             raise ControllerError("use_prediction predicts to the end of the control step: "
                                   "give step_s")
-        root = math.sqrt(p.xi * p.xi - 1)
-        self.alpha = (1 - p.c1, p.c1, -(2 * p.xi - p.c1 * (p.xi + root)) * p.omega_n,
-                      -(p.xi + root) * p.omega_n * p.c1, -p.omega_n * p.omega_n)
+        self.alpha = (1 - c1, c1, -(2 * xi - c1 * (xi + root)) * wn,
+                      -(xi + root) * wn * c1, -wn * wn)
 
     def _law(self, t, xt, v, a, link, first):
-        a1, a2, a3, a4, a5 = self.alpha
+        a1, a2, a3, a4, a5 = (self._at(k) for k in self.alpha)
         xp = self._nbr(link, "position", xt, self.pred)  # the radar's gap
         vp = self._packet(link, "speed", self.pred)
         up = self._packet(link, "acceleration", self.pred)
@@ -407,12 +436,12 @@ class PloegCACC(PeerProtocol):
 
     def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike, step_s: float,
                  params: PloegCACCParams | None = None,
-                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> None:
-        super().__init__(n, offsets, accel_limits, step_s)
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None, *,
+                 platoons: int = 1) -> None:
+        super().__init__(n, offsets, accel_limits, step_s, platoons=platoons)
         p = params or PloegCACCParams()
         self.params = p
-        _positive("kp", p.kp)
-        _positive("kd", p.kd)
+        self._k = (_positive("kp", p.kp), _positive("kd", p.kd))
         self.headway = _headways(headway_s, self.n)
         self._state = np.zeros(self.n)
         self._held = np.zeros(self.n - 1)
@@ -424,7 +453,7 @@ class PloegCACC(PeerProtocol):
     def _law(self, t, xt, v, a, link, first):
         if not first:
             return self._held
-        p = self.params
+        kp, kd = (self._at(k) for k in self._k)
         h = self.headway[self._f]
         xp = self._nbr(link, "position", xt, self.pred)  # the radar's gap and speed
         vp = self._nbr(link, "speed", v, self.pred)
@@ -432,7 +461,7 @@ class PloegCACC(PeerProtocol):
         e = xp - xt[self._f] - h * v[self._f]
         edot = vp - v[self._f] - h * a[self._f]
         u_old = self._state[self._f]
-        self._held = u_old + self.step_s / h * (-u_old + p.kp * e + p.kd * edot + up)
+        self._held = u_old + self.step_s / h * (-u_old + kp * e + kd * edot + up)
         full = np.zeros(self.n)
         full[self._f] = self._held
         self._state[self._f] = self._bounded(full, v)[self._f]
@@ -474,20 +503,24 @@ class ConsensusCACC(PeerProtocol):
 
     def __init__(self, n: int, offsets: npt.ArrayLike, headway_s: npt.ArrayLike, step_s: float,
                  params: ConsensusParams | None = None,
-                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> None:
-        super().__init__(n, offsets, accel_limits, step_s)
+                 accel_limits: tuple[npt.ArrayLike, npt.ArrayLike] | None = None, *,
+                 platoons: int = 1) -> None:
+        super().__init__(n, offsets, accel_limits, step_s, platoons=platoons)
         p = params or ConsensusParams()
         self.params = p
-        for name in ("b", "k_leader", "k_predecessor", "k_first"):
-            _positive(name, getattr(p, name))
+        self._k = tuple(_positive(name, getattr(p, name)) for name in (
+            "b", "k_first", "k_leader", "k_predecessor"))
         h = _headways(headway_s, self.n)
-        if np.ptp(h[1:]) > 0:
+        per = h[self._f].reshape(self.platoons, -1)  # the followers of each platoon
+        if np.ptp(per, axis=1).max() > 0:
             raise ControllerError(f"headway_s: one finite value > 0 for every follower, got "
                                   f"{np.asarray(headway_s).tolist()!r}")
-        self.headway = float(h[-1])
+        #: one headway (with several platoons: each vehicle its platoon's)
+        self.headway = float(h[-1]) if self.platoons == 1 else h
 
     def _law(self, t, xt, v, a, link, first):
-        p, h, dt = self.params, self.headway, self.step_s
+        h, dt = self._at(self.headway), self.step_s
+        b, k_first, k_leader, k_predecessor = (self._at(k) for k in self._k)
         i = self._position[self._f]
         end = t + dt
 
@@ -501,10 +534,10 @@ class ConsensusCACC(PeerProtocol):
         own = xt[self._f] + v[self._f] * dt
         lead_term = own - xl + i * h * vl
         pred_term = own - xp + h * vl
-        k_lead = np.where(i == 1, p.k_first, p.k_leader)
-        k_pred = np.where(i == 1, 0.0, p.k_predecessor)
+        k_lead = np.where(i == 1, k_first, k_leader)
+        k_pred = np.where(i == 1, 0.0, k_predecessor)
         degree = np.where(i == 1, 1.0, 2.0)
-        return -p.b * (v[self._f] - vl) - (k_lead * lead_term + k_pred * pred_term) / degree
+        return -b * (v[self._f] - vl) - (k_lead * lead_term + k_pred * pred_term) / degree
 
 
 #: Peer laws by the names experiment files and ``platoon compare`` use.
