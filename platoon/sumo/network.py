@@ -153,19 +153,26 @@ def read_net(path: Path) -> Net:
         raise MalformedFile(f"malformed network: {reason}", file=str(path)) from None
 
 
-def _xml_syntax_error(path: Path) -> str | None:
-    """The XML syntax error of a file (line and column), or None if it is well-formed.
-
-    sumolib reports a truncated file as whatever attribute it missed first; this says why."""
+def xml_opener(path: Path):
+    """``gzip.open`` for a gzipped file (SUMO reads ``.xml.gz`` as it reads ``.xml``), else
+    ``open``."""
     import gzip
-    import xml.etree.ElementTree as ET
 
     try:
         with gzip.open(path) as fh:
             fh.read(1)
-        opener = gzip.open
+        return gzip.open
     except OSError:
-        opener = open
+        return open
+
+
+def _xml_syntax_error(path: Path) -> str | None:
+    """The XML syntax error of a file (line and column), or None if it is well-formed.
+
+    sumolib reports a truncated file as whatever attribute it missed first; this says why."""
+    import xml.etree.ElementTree as ET
+
+    opener = xml_opener(path)
     try:
         with opener(path, "rb") as fh:
             for _ in ET.iterparse(fh):

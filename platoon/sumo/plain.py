@@ -19,7 +19,6 @@ have no route), from the configuration's begin to the end of the run.
 
 from __future__ import annotations
 
-import gzip
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -42,14 +41,10 @@ TRIP_PREFIX = "bg"
 
 def _root_tag(path: Path) -> str | None:
     """The root element's name of an XML file (gzip or not), or None when it does not parse."""
+    from platoon.sumo.network import xml_opener
+
     try:
-        with gzip.open(path) as fh:
-            fh.read(1)
-        opener = gzip.open
-    except OSError:
-        opener = open
-    try:
-        with opener(path, "rb") as fh:
+        with xml_opener(path)(path, "rb") as fh:
             for _, el in ET.iterparse(fh, events=("start",)):
                 return el.tag
     except (ET.ParseError, OSError):
