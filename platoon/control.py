@@ -14,6 +14,7 @@ import numpy as np
 import controllers as ctl
 from controllers import peers
 from controllers.fallback import ACC_DEFAULTS, ESTIMATOR_DEFAULTS, Degrading, FallbackParams
+from platoon.beacons import controller_accelerations
 from platoon.config import (
     CONSENSUS_PROTOCOLS,
     NATIVE_PROTOCOLS,
@@ -362,3 +363,43 @@ def comms_record(link, protocol) -> dict | None:
     if isinstance(protocol, Degrading):
         out["fallback"] = protocol.summary()
     return out
+
+
+class CommandStage:
+    """What a step's policy does with the law's accelerations ``a``, the same for one run
+    (:func:`platoon.runner.simulate`) and a batch (:mod:`platoon.batch.engine`).
+
+    Every evaluation is saturated, ``u = min(max(a, floor), hi)``, with the heads' own
+    commands ``u0`` put in.  The step's first evaluation is the step's command as the law gave
+    it (``raw``, logged and read by the divergence check; the heads' commands in it), closes
+    the link's evaluation (:meth:`platoon.comms.V2VLink.end_evaluation`) and, with a link,
+    fills ``sent``: the controller accelerations the step's packets carry
+    (:func:`platoon.beacons.controller_accelerations`; ``stops``: speeds stop at 0).
+    """
+
+    def __init__(self, n: int, floor: np.ndarray, hi: np.ndarray, link, step_s: float,
+                 stops: bool) -> None:
+        self.raw = np.zeros(n)
+        self.sent = np.zeros(n) if link is not None else None
+        self.floor, self.hi, self.link = floor, hi, link
+        self.step_s, self.stops = step_s, stops
+        self._first = True
+
+    def begin_step(self) -> None:
+        """The next evaluation is the first of a new step."""
+        self._first = True
+
+    def __call__(self, a: np.ndarray, heads, u0, v: np.ndarray) -> np.ndarray:
+        first = self._first
+        if first:
+            self._first = False
+            self.raw[...] = a
+            self.raw[heads] = u0
+            if self.link is not None:
+                self.link.end_evaluation()
+        u = np.maximum(a, self.floor)
+        np.minimum(u, self.hi, out=u)
+        u[heads] = u0
+        if first and self.sent is not None:
+            controller_accelerations(u, v, self.step_s, self.stops, out=self.sent)
+        return u

@@ -21,7 +21,6 @@ import pandas as pd
 
 from platoon import __version__, datafault
 from platoon import rundir as rd
-from platoon.beacons import controller_accelerations
 from platoon.comms import CutInLink, CutIns, Sensing, V2VLink, build_link
 from platoon.config import (
     NATIVE_PROTOCOLS,
@@ -36,6 +35,7 @@ from platoon.config import (
     to_dict,
 )
 from platoon.control import (
+    CommandStage,
     build_protocol,
     comms_record,
     fallback_events,
@@ -237,11 +237,10 @@ def simulate(
             columns = log_columns(link, protocol)  # age of information, fallback state
             logger = rd.TrajectoryLogger(out_dir / rd.TRAJECTORIES, n, spacing, lo, hi,
                                          extra=(*logged, *columns(None)), headway_s=headway)
-            raw = np.zeros(n)
             last_u = None
-            sent = np.zeros(n) if link is not None else None  # the applied (saturated) command
-            floor = exp.plant == "sumo"  # SUMO's speeds stop at 0 (the ideal plant has none)
-            first = [True, True]
+            # SUMO's speeds stop at 0 (the ideal plant has none)
+            stage = CommandStage(n, floor_cmd, hi, link, exp.step_s, exp.plant == "sumo")
+            raw, sent = stage.raw, stage.sent  # the step's command, the packets' content
             noisy = sensing.active
 
             def policy(t: float, x: np.ndarray, v: np.ndarray, acc: np.ndarray) -> np.ndarray:
@@ -264,24 +263,7 @@ def simulate(
                     head = timeline.head  # a front join hands the profile to the joiner
                     if splitter is not None:  # heads of parts split off obey the signals
                         a = splitter.cap(t, x, v, a)
-                u0 = lead_cmd(t, v[head])
-                if first[0]:
-                    # the command of the step as the protocol gave it (logged; the logger
-                    # flags it saturated when outside [lo, hi])
-                    first[0] = False
-                    first[1] = False
-                    raw[...] = a
-                    raw[head] = u0
-                    if link is not None:
-                        link.end_evaluation()
-                u = np.maximum(a, floor_cmd)
-                np.minimum(u, hi, out=u)
-                u[head] = u0
-                if sent is not None and not first[1]:
-                    first[1] = True
-                    # the controller acceleration each vehicle's packets carry
-                    controller_accelerations(u, v, exp.step_s, floor, out=sent)
-                return u
+                return stage(a, head, lead_cmd(t, v[head]), v)
 
             switching = hasattr(protocol, "events")
             bar = _progress(exp.steps, quiet, exp.name)
@@ -323,7 +305,7 @@ def simulate(
                             last_u, snap.accel_mps2, sumo_leader, t)) is not None:
                         break
                     link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
-                first[0] = True
+                stage.begin_step()
                 new = plant.advance(policy)
                 if signals is not None and new is not None:
                     signals.after_step(new)

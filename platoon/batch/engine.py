@@ -41,7 +41,6 @@ from platoon.batch.system import (
     LeaderCommands,
     batched_protocol,
 )
-from platoon.beacons import controller_accelerations
 from platoon.comms import AGE_COLUMNS
 from platoon.config import (
     PEER_PROTOCOLS,
@@ -51,7 +50,7 @@ from platoon.config import (
     spacing_policy,
     to_dict,
 )
-from platoon.control import build_protocol, protocol_graphs
+from platoon.control import CommandStage, build_protocol, protocol_graphs
 from platoon.divergence import (
     RUNAWAY_COMMAND_MPS2,
     RUNAWAY_ERROR_M,
@@ -224,10 +223,10 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
     stats: list = [None] * B
     started = time.perf_counter()
 
-    raw = np.zeros(n)
     last_u = None
-    sent = np.zeros(n) if link is not None else None
-    first = [True, True]
+    # speeds do not stop at 0 on the ideal plant
+    stage = CommandStage(n, floor_cmd, hi, link, h, False)
+    raw, sent = stage.raw, stage.sent
     noisy = sensing.active
 
     def policy(t: float, x: np.ndarray, v: np.ndarray, acc: np.ndarray) -> np.ndarray:
@@ -240,23 +239,7 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
             a = protocol.accel(t, x, v, link=link, a=acc)
         else:
             a = protocol.accel(t, x, v, link=link)
-        u0 = leaders.command(t, v[heads])
-        if first[0]:
-            first[0] = False
-            first[1] = False
-            raw[...] = a
-            raw[heads] = u0
-            if link is not None:
-                link.end_evaluation()
-        u = np.maximum(a, floor_cmd)
-        np.minimum(u, hi, out=u)
-        u[heads] = u0
-        if sent is not None and not first[1]:
-            first[1] = True
-            # the controller acceleration each vehicle's packets carry (speeds do not stop
-            # at 0 on the ideal plant)
-            controller_accelerations(u, v, h, False, out=sent)
-        return u
+        return stage(a, heads, leaders.command(t, v[heads]), v)
 
     bar = None
     if not quiet and steps >= 2000:
@@ -279,7 +262,7 @@ def _run(exps: list[Experiment], files: list[str], out_dirs: list[Path | None],
                 protocol.record(t, x_meas, v_meas)
             if link is not None:
                 link.begin_step(k, t, x_meas, v_meas, snap.accel_mps2, last_u)
-            first[0] = True
+            stage.begin_step()
             new = plant.advance(policy)
             last_u = sent
             if k % every == 0:
