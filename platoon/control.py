@@ -204,20 +204,27 @@ _MODE_FIELDS = {"acc": tuple(ACC_DEFAULTS), "estimated": tuple(ESTIMATOR_DEFAULT
 CHANNEL_NOT_REACHING = "the V2V channel's losses do not reach it"
 
 
+def sumo_cacc_misses_losses(exp: Experiment) -> bool:
+    """SUMO's CACC model on an enabled channel that loses packets: it reads its predecessor
+    through SUMO, so the losses do not reach it (shown, not refused)."""
+    com = exp.comms
+    return exp.controller.protocol == "sumo-cacc" and com.enabled and (
+        com.loss > 0 or any(m != "bernoulli" for m in com.channel.models))
+
+
 def check_fallback_user(exp: Experiment, file: str = "<experiment>") -> None:
-    """Refuse a fallback mode the experiment's law cannot use, and a lossy channel for a law
-    it does not reach (when the protocol is built: ``platoon compare`` changes the protocol
-    after the file is read)."""
+    """Refuse a fallback mode the experiment's law cannot use, and warn of a lossy channel
+    that does not reach SUMO's CACC model (when the protocol is built: ``platoon compare``
+    changes the protocol after the file is read)."""
     fb = exp.controller.fallback
     f = "controller.fallback"
     protocol = exp.controller.protocol
     com = exp.comms
-    lossy = com.loss > 0 or any(m != "bernoulli" for m in com.channel.models)
     # the CC model's followers get their beacons through platoon.sumo.ccfeed, with the
     # bernoulli channel's losses (platoon.beacons.check_cc_feed refuses the other models);
     # SUMO's CACC model reads its predecessor through SUMO: shown, as its missing lag is
     # (SUMO's ACC model reads the radar only, as the Python acc does: nothing to ignore)
-    if protocol == "sumo-cacc" and com.enabled and lossy:
+    if sumo_cacc_misses_losses(exp):
         warnings.warn(f"{file}: {CHANNEL_NOT_REACHING} (loss {com.loss:g}, models "
                       f"{list(com.channel.models)!r}): 'sumo-cacc' is SUMO's CACC model, "
                       "which reads its predecessor through SUMO, not through the V2V link "

@@ -39,11 +39,9 @@ def not_comparable(exp: Experiment, events: pd.DataFrame | None = None,
     lag = np.asarray(exp.actuation.lag_s, float)
     if exp.controller.protocol in NO_LAG_MODELS and np.any(lag[1:] > 0):
         out.append(NO_LAG)
-    com = exp.comms
-    if exp.controller.protocol == "sumo-cacc" and com.enabled and (
-            com.loss > 0 or any(m != "bernoulli" for m in com.channel.models)):
-        from platoon.control import CHANNEL_NOT_REACHING
+    from platoon.control import CHANNEL_NOT_REACHING, sumo_cacc_misses_losses
 
+    if sumo_cacc_misses_losses(exp):
         out.append(CHANNEL_NOT_REACHING)
     if events is not None and len(events):
         skipped = int((events["kind"] == "cut-in-not-replayed").sum())
